@@ -1,0 +1,191 @@
+"""Command line: ``emsopt scenarios | methods | solve | compare`` (DESIGN section 6).
+
+A user's mistake prints one line ``emsopt: error: ...`` and exits with status 2; a result that
+is not feasible makes ``solve`` exit with status 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+from pathlib import Path
+
+from .errors import EmsoptError, InvalidParameterError
+
+
+def _pairs(items, what):
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise InvalidParameterError(f"{what} '{item}': expected KEY=VALUE")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _parse_value(raw: str):
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw
+
+
+def _method_options(items, methods):
+    per = {}
+    for key, raw in _pairs(items, "--option").items():
+        method, sep, name = key.partition(".")
+        if not sep or not name:
+            raise InvalidParameterError(f"--option '{key}={raw}': expected METHOD.KEY=VALUE")
+        if method not in methods:
+            raise InvalidParameterError(
+                f"--option '{key}': method '{method}' is not among the methods run "
+                f"({', '.join(methods)})"
+            )
+        per.setdefault(method, {})[name] = _parse_value(raw)
+    return per
+
+
+def _problem(args):
+    from .scenario import load_scenario
+
+    return load_scenario(args.scenario, _pairs(args.set, "--set")).problem()
+
+
+def cmd_scenarios(args):
+    from .scenario import bundled_scenarios, load_scenario
+
+    for name in bundled_scenarios():
+        print(f"{name:<20} {load_scenario(name).data.get('description', '')}")
+    return 0
+
+
+def cmd_methods(args):
+    from .methods import get_method, method_names
+
+    for name in method_names():
+        spec = get_method(name)
+        print(f"{name:<24} [{spec.knows}] {spec.description}")
+        for opt, (default, doc) in spec.options.items():
+            print(f"{'':<26}{opt} = {default!r}: {doc}")
+    return 0
+
+
+def cmd_solve(args):
+    from .solve import solve
+
+    problem = _problem(args)
+    options = _method_options(args.option, [args.method]).get(args.method, {})
+    result = solve(problem, args.method, **options)
+    print(problem.describe())
+    print(result.summary())
+    if args.json:
+        import json
+
+        Path(args.json).write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    if args.csv:
+        result.to_pandas().to_csv(args.csv, index=False)
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        result.plot().savefig(args.plot, dpi=120)
+    if not result.feasible:
+        print(f"emsopt: {args.method} is not feasible on {problem.name}: {result.status}",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    return 0
+
+
+def cmd_compare(args):
+    from .comparison import compare
+    from .methods import method_names
+
+    problem = _problem(args)
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
+    names = methods or method_names()
+    per = _method_options(args.option, names)
+    comp = compare(problem, names, **per)
+    print(problem.describe())
+    print(comp.format_table())
+    if args.out:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        comp.to_csv(out / "comparison.csv")
+        comp.to_json(out / "comparison.json")
+        fig = comp.plot()
+        fig.savefig(out / "comparison.png", dpi=110)
+        print(
+            f"wrote {out / 'comparison.csv'}, {out / 'comparison.json'}, {out / 'comparison.png'}"
+        )
+    if args.json:
+        comp.to_json(args.json)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .scenario import DEFAULT_SCENARIO
+
+    parser = argparse.ArgumentParser(
+        prog="emsopt",
+        description="Energy management of battery + supercapacitor vehicles: compare methods "
+        "on one route model and one plant.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("scenarios", help="list the bundled scenarios").set_defaults(func=cmd_scenarios)
+    sub.add_parser("methods", help="list the registered methods and their options").set_defaults(
+        func=cmd_methods
+    )
+
+    def common(p):
+        p.add_argument(
+            "--scenario",
+            default=DEFAULT_SCENARIO,
+            help=f"bundled scenario name or TOML path (default {DEFAULT_SCENARIO})",
+        )
+        p.add_argument(
+            "--set",
+            action="append",
+            metavar="KEY=VALUE",
+            help="override a scenario value, e.g. --set soc_batt_initial=0.6",
+        )
+        p.add_argument("--option", action="append", metavar="METHOD.KEY=VALUE",
+                       help="a method's option, e.g. --option dp.grid_points=1001")  # fmt: skip
+
+    ps = sub.add_parser("solve", help="run one method and print its result")
+    common(ps)
+    ps.add_argument("--method", required=True, help="a registered method (see 'emsopt methods')")
+    ps.add_argument("--json", help="write the metrics as JSON")
+    ps.add_argument("--csv", help="write the per-stage trajectories as CSV")
+    ps.add_argument("--plot", help="write the figure as PNG")
+    ps.set_defaults(func=cmd_solve)
+
+    pc = sub.add_parser("compare", help="run several methods on one scenario and tabulate")
+    common(pc)
+    pc.add_argument("--methods", help="comma-separated method names (default: all)")
+    pc.add_argument("--out", help="folder for comparison.csv, comparison.json, comparison.png")
+    pc.add_argument("--json", help="write the JSON list of results here")
+    pc.set_defaults(func=cmd_compare)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except EmsoptError as exc:
+        print(f"emsopt: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"emsopt: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+              file=sys.stderr)  # fmt: skip
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,250 @@
+"""The stage physics of the plant (DESIGN section 4), in ONE place.
+
+Everything that turns powers into currents, losses and state changes lives here: the simulator,
+and later DP and the NLP, call these functions; nothing else writes these formulas again.
+
+Conventions: SI units; power > 0 delivers to the DC bus (discharge), < 0 absorbs (charge).
+
+* Thevenin source (battery: Voc, R; supercapacitor: V = sqrt(2E/C), ESR): terminal power
+  P = V I - R I^2, so I = (V - sqrt(V^2 - 4 R P)) / (2 R), written in the cancellation-free form
+  I = 2 P / (V + sqrt(V^2 - 4 R P)); internal (chemical) power V I.
+* Converter: P_sc = P_cv / eta(|P_cv|) when discharging, P_sc = P_cv * eta(|P_cv|) when charging,
+  eta piecewise linear over |P_cv|; the inverse (P_sc -> P_cv) is solved exactly per segment.
+* :func:`plant_step` is one stage of the plant with the saturation rules of DESIGN section 4.
+
+The scalar kernels are compiled with numba (``cache=True``), so that a plan of 10^5 stages is
+simulated in well under a second and DP can evaluate 10^8 transitions per second.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# Columns of the per-stage output of plant_step (one row per stage).
+COLUMNS = (
+    "P_cv_request",  # W, what the method asked for
+    "P_cv",  # W, converter power at the bus side after saturation
+    "P_sc",  # W, SC terminal power
+    "I_sc",  # A
+    "P_sc_int",  # W, SC internal power V I_sc (E_next = E - P_sc_int dt)
+    "V_sc",  # V, SC internal voltage at the stage start
+    "P_B",  # W, battery terminal power
+    "I_B",  # A
+    "P_chem",  # W, battery chemical power Voc I_B
+    "Voc",  # V
+    "R_B",  # Ohm
+    "P_brake",  # W, friction braking at the bus side (regeneration refused)
+    "shortfall",  # W, demand neither store could cover (a violation where > 0)
+    "battery_loss",  # W, R I_B^2
+    "sc_loss",  # W, R_sc I_sc^2
+    "converter_loss",  # W, P_sc - P_cv (>= 0)
+    "ledger_residual",  # J, per-stage energy ledger residual
+    "clipped",  # 1.0 where the request was changed by the saturation rules
+)
+COL = {name: i for i, name in enumerate(COLUMNS)}
+NCOL = len(COLUMNS)
+
+
+# ----------------------------------------------------------------------------------------------
+# Formulas. Written with plain arithmetic so that they also work on numpy arrays (and on CasADi
+# symbols, for the NLP); compiled copies for the kernels are made with njit below.
+# ----------------------------------------------------------------------------------------------
+def source_current(p, v, r):
+    """Current [A] of a Thevenin source (open-circuit voltage v [V], resistance r [Ohm]) that
+    delivers terminal power p [W]. Requires v^2 >= 4 r p (the caller checks)."""
+    return 2.0 * p / (v + (v * v - 4.0 * r * p) ** 0.5)
+
+
+def terminal_power(i, v, r):
+    """Terminal power [W] of a Thevenin source at current i [A]: v i - r i^2."""
+    return v * i - r * i * i
+
+
+def sc_voltage(e, c):
+    """Internal voltage [V] of an ideal capacitance c [F] holding energy e [J]."""
+    return (2.0 * e / c) ** 0.5
+
+
+def sc_energy(v, c):
+    """Energy [J] of an ideal capacitance c [F] at voltage v [V]."""
+    return 0.5 * c * v * v
+
+
+_terminal_power = njit(cache=True)(terminal_power)
+_sc_voltage = njit(cache=True)(sc_voltage)
+
+
+@njit(cache=True)
+def _source_current(p, v, r):
+    disc = v * v - 4.0 * r * p
+    if disc < 0.0:  # only rounding can bring us here: callers keep p <= v^2 / (4 r)
+        disc = 0.0
+    return 2.0 * p / (v + disc**0.5)
+
+
+@njit(cache=True)
+def converter_sc_power(p_cv, p_bp, eta):
+    """SC-side power [W] for bus-side converter power p_cv [W] (eta over |p_cv|)."""
+    e = np.interp(abs(p_cv), p_bp, eta)
+    if p_cv >= 0.0:
+        return p_cv / e
+    return p_cv * e
+
+
+@njit(cache=True)
+def converter_bus_power(p_sc, p_bp, eta):
+    """Bus-side converter power [W] for SC-side power p_sc [W]: the exact inverse of
+    converter_sc_power (eta is linear in |p_cv| on each segment)."""
+    n = p_bp.size
+    if p_sc >= 0.0:
+        # P_cv / eta(P_cv) = p_sc  ->  on a segment eta = eta_i + s (P - p_i)
+        for i in range(n - 1):
+            if p_sc <= p_bp[i + 1] / eta[i + 1]:
+                s = (eta[i + 1] - eta[i]) / (p_bp[i + 1] - p_bp[i])
+                b = eta[i] - s * p_bp[i]
+                return p_sc * b / (1.0 - s * p_sc)
+        return p_sc * eta[n - 1]
+    a = -p_sc
+    # |P_cv| eta(|P_cv|) = a  ->  s P^2 + b P - a = 0
+    for i in range(n - 1):
+        if a <= p_bp[i + 1] * eta[i + 1]:
+            s = (eta[i + 1] - eta[i]) / (p_bp[i + 1] - p_bp[i])
+            b = eta[i] - s * p_bp[i]
+            d = b * b + 4.0 * s * a
+            if d < 0.0:
+                d = 0.0
+            return -2.0 * a / (b + d**0.5)
+    return -a / eta[n - 1]
+
+
+@njit(cache=True)
+def sc_bus_power_limits(e, dt, c, r_sc, e_min, e_max, i_max, p_bp, eta, p_rated):
+    """Interval [lo, hi] of bus-side converter power [W] the SC can serve in one stage of
+    duration dt [s] from energy e [J]: energy window, current limit, real root, converter rating."""
+    v = _sc_voltage(e, c)
+    pi_hi = min((e - e_min) / dt, v * i_max, v * v / (2.0 * r_sc))
+    pi_lo = max((e - e_max) / dt, -v * i_max)
+    if pi_hi < pi_lo:
+        pi_hi = pi_lo
+    i_hi = pi_hi / v
+    i_lo = pi_lo / v
+    hi = converter_bus_power(_terminal_power(i_hi, v, r_sc), p_bp, eta)
+    lo = converter_bus_power(_terminal_power(i_lo, v, r_sc), p_bp, eta)
+    return max(lo, -p_rated), min(hi, p_rated)
+
+
+@njit(cache=True)
+def battery_power_limits(soc, dt, voc, r, q_as, i_dis_max, i_chg_max, soc_min, soc_max):
+    """Interval [lo, hi] of battery terminal power [W] in one stage: current limits, SoC window
+    (q_as: capacity [A s]) and the real root; returns (lo, hi, i_lo, i_hi)."""
+    i_hi = min(i_dis_max, (soc - soc_min) * q_as / dt, voc / (2.0 * r))
+    i_lo = max(-i_chg_max, (soc - soc_max) * q_as / dt)
+    if i_hi < i_lo:
+        i_hi = i_lo
+    return _terminal_power(i_lo, voc, r), _terminal_power(i_hi, voc, r), i_lo, i_hi
+
+
+@njit(cache=True)
+def plant_step(
+    soc, e, u_req, brake_req, p_d, brake_cap, dt,
+    soc_bp, voc_tab, r_tab, q_as, i_dis_max, i_chg_max, soc_min, soc_max,
+    c, r_sc, e_min, e_max, i_sc_max,
+    p_bp, eta, p_rated,
+    out, k,
+):  # fmt: skip
+    """One stage of the plant (DESIGN section 4) with the saturation rules.
+
+    Writes row k of ``out`` (columns :data:`COLUMNS`) and returns (soc_next, e_next).
+    """
+    row = out[k]
+    row[:] = 0.0
+    tol = 1e-9 * (abs(u_req) + abs(p_d) + 1.0)
+    # --- supercapacitor and converter: clip the request to what the SC can serve --------------
+    lo, hi = sc_bus_power_limits(e, dt, c, r_sc, e_min, e_max, i_sc_max, p_bp, eta, p_rated)
+    u = min(max(u_req, lo), hi)
+    clipped = abs(u - u_req) > tol
+    brake = min(max(brake_req, 0.0), brake_cap)
+    # --- battery covers the rest -------------------------------------------------------------
+    voc = np.interp(soc, soc_bp, voc_tab)
+    r = np.interp(soc, soc_bp, r_tab)
+    pb_lo, pb_hi, i_lo, i_hi = battery_power_limits(
+        soc, dt, voc, r, q_as, i_dis_max, i_chg_max, soc_min, soc_max
+    )
+    shortfall = 0.0
+    p_b = p_d - u + brake
+    if p_b < pb_lo:
+        # regeneration neither store can take goes to the friction brakes ...
+        extra = min(pb_lo - p_b, brake_cap - brake)
+        brake += extra
+        p_b += extra
+        if p_b < pb_lo - tol:
+            # ... and an SC discharge the bus cannot absorb is reduced
+            u = p_d + brake - pb_lo
+            clipped = True
+        if p_b < pb_lo:
+            p_b = pb_lo
+    elif p_b > pb_hi:
+        if brake > 0.0:  # a brake request while the battery is short: brake less
+            less = min(brake, p_b - pb_hi)
+            brake -= less
+            p_b -= less
+        if p_b > pb_hi:  # a demand the battery cannot cover either: a violation
+            shortfall = p_b - pb_hi
+            p_b = pb_hi
+    # --- states and losses -------------------------------------------------------------------
+    v = _sc_voltage(e, c)
+    p_sc = converter_sc_power(u, p_bp, eta)
+    i_sc = _source_current(p_sc, v, r_sc)
+    p_int = v * i_sc
+    if p_b == pb_hi:
+        i_b = i_hi
+    elif p_b == pb_lo:
+        i_b = i_lo
+    else:
+        i_b = _source_current(p_b, voc, r)
+    p_chem = voc * i_b
+    loss_b = r * i_b * i_b
+    loss_sc = r_sc * i_sc * i_sc
+    loss_cv = p_sc - u
+    ledger = (p_chem + p_int - (p_d - shortfall + brake + loss_b + loss_sc + loss_cv)) * dt
+    row[0] = u_req
+    row[1] = u
+    row[2] = p_sc
+    row[3] = i_sc
+    row[4] = p_int
+    row[5] = v
+    row[6] = p_b
+    row[7] = i_b
+    row[8] = p_chem
+    row[9] = voc
+    row[10] = r
+    row[11] = brake
+    row[12] = shortfall
+    row[13] = loss_b
+    row[14] = loss_sc
+    row[15] = loss_cv
+    row[16] = ledger
+    row[17] = 1.0 if clipped else 0.0
+    return soc - i_b * dt / q_as, e - p_int * dt
+
+
+@njit(cache=True)
+def run_plan(
+    soc0, e0, u_req, brake_req, p_d, brake_cap, dt,
+    soc_bp, voc_tab, r_tab, q_as, i_dis_max, i_chg_max, soc_min, soc_max,
+    c, r_sc, e_min, e_max, i_sc_max,
+    p_bp, eta, p_rated,
+    out, soc, e,
+):  # fmt: skip
+    """Simulate an open-loop plan over all stages; fills out (N x NCOL), soc and e (N + 1)."""
+    soc[0] = soc0
+    e[0] = e0
+    for k in range(p_d.size):
+        soc[k + 1], e[k + 1] = plant_step(
+            soc[k], e[k], u_req[k], brake_req[k], p_d[k], brake_cap[k], dt[k],
+            soc_bp, voc_tab, r_tab, q_as, i_dis_max, i_chg_max, soc_min, soc_max,
+            c, r_sc, e_min, e_max, i_sc_max,
+            p_bp, eta, p_rated,
+            out, k,
+        )  # fmt: skip

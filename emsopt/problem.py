@@ -1,0 +1,155 @@
+"""PowerSplitProblem: stages + powertrain + objective + windows + initial and terminal states."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _validate as check
+from .errors import InfeasibleProblemError, InvalidParameterError
+from .powertrain import Powertrain
+from .route import Route
+from .stages import Stages
+
+TERMINAL_SC = ("sustain", "full", "free")
+
+
+@dataclass
+class PowerSplitProblem:
+    """The energy-management problem every method solves (DESIGN sections 4 and 6).
+
+    Minimise  sum_k P_chem,k dt_k + c_I sum_k I_B,k^2 dt_k  over the converter power P_cv,k,
+    subject to the plant of DESIGN section 4, the SoC windows and the terminal SC condition.
+
+    Args:
+        stages, powertrain: what is driven and with what.
+        soc_batt_initial: battery SoC at the start (fraction).
+        soc_sc_initial: SC energy-based SoC at the start (fraction).
+        soc_batt_window, soc_sc_window: (min, max) fractions; default: the components' windows.
+        terminal_sc: "sustain" (E_N >= E_0, the default), "full" (E_N = E_max of the window,
+            the thesis's choice) or "free".
+        current_weight: c_I [W/A^2], weight of the battery stress term c_I I_B^2.
+        name: a label (the scenario's name).
+        route: the route the stages came from (for plots and reports), optional.
+    """
+
+    stages: Stages
+    powertrain: Powertrain
+    soc_batt_initial: float = 0.8
+    soc_sc_initial: float = 1.0
+    soc_batt_window: tuple | None = None
+    soc_sc_window: tuple | None = None
+    terminal_sc: str = "sustain"
+    current_weight: float = 0.0
+    name: str = "problem"
+    route: Route | None = None
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        bat = self.powertrain.battery
+        sc = self.powertrain.supercapacitor
+        bw = self.soc_batt_window or (bat.soc_min, bat.soc_max)
+        sw = self.soc_sc_window or (sc.soc_min, sc.soc_max)
+        bw = (check.fraction("soc_batt_min", bw[0]), check.fraction("soc_batt_max", bw[1]))
+        sw = (check.fraction("soc_sc_min", sw[0]), check.fraction("soc_sc_max", sw[1]))
+        check.window("battery SoC window (soc_batt_min, soc_batt_max)", *bw)
+        check.window("SC SoC window (soc_sc_min, soc_sc_max)", *sw)
+        self.soc_batt_window, self.soc_sc_window = bw, sw
+        self.battery = bat.with_window(*bw)
+        self.supercapacitor = sc.with_window(*sw)
+        self.soc_batt_initial = check.fraction("soc_batt_initial", self.soc_batt_initial)
+        self.soc_sc_initial = check.fraction("soc_sc_initial", self.soc_sc_initial)
+        if not bw[0] <= self.soc_batt_initial <= bw[1]:
+            raise InvalidParameterError(
+                f"soc_batt_initial: {self.soc_batt_initial} is outside the battery window "
+                f"{bw[0]}..{bw[1]}"
+            )
+        if not sw[0] <= self.soc_sc_initial <= sw[1]:
+            raise InvalidParameterError(
+                f"soc_sc_initial: {self.soc_sc_initial} is outside the SC window {sw[0]}..{sw[1]}"
+            )
+        if self.terminal_sc not in TERMINAL_SC:
+            raise InvalidParameterError(
+                f"terminal_sc: got {self.terminal_sc!r}, valid is one of {', '.join(TERMINAL_SC)}"
+            )
+        self.current_weight = check.positive("current_weight", self.current_weight, allow_zero=True)
+        self._check_static_feasibility()
+
+    # --- derived quantities -----------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of stages."""
+        return self.stages.n
+
+    @property
+    def e_sc_initial(self) -> float:
+        """SC energy at the start [J]."""
+        return self.supercapacitor.energy(self.soc_sc_initial)
+
+    @property
+    def e_sc_terminal_min(self) -> float:
+        """Lowest SC energy allowed at the end [J] by the terminal condition."""
+        if self.terminal_sc == "sustain":
+            return self.e_sc_initial
+        if self.terminal_sc == "full":
+            return self.supercapacitor.energy_upper_j
+        return self.supercapacitor.energy_min_j
+
+    def terminal_ok(self, e_final: float, rtol: float = 1e-6) -> bool:
+        """Whether the final SC energy meets the terminal condition (tolerance rtol E_max)."""
+        return bool(e_final >= self.e_sc_terminal_min - rtol * self.supercapacitor.energy_max_j)
+
+    def kernel_args(self):
+        """Arguments of physics.plant_step after the state and the request (the stage arrays
+        come from the caller): battery, SoC window, SC and converter."""
+        bat, sc = self.battery, self.supercapacitor
+        return (
+            *bat.kernel_args(),
+            bat.soc_min,
+            bat.soc_max,
+            *sc.kernel_args(),
+            *self.powertrain.converter.kernel_args(),
+        )
+
+    def max_deliverable_power_w(self) -> float:
+        """Upper bound [W] of what battery and SC together can deliver to the bus in any state:
+        the battery's best over its window plus the converter's best over the SC window."""
+        bat, sc, cv = self.battery, self.supercapacitor, self.powertrain.converter
+        soc = np.linspace(bat.soc_min, bat.soc_max, 201)
+        voc, r = bat.ocv(soc), bat.resistance(soc)
+        i = np.minimum(bat.max_discharge_current_a, voc / (2 * r))
+        p_batt = float(np.max(voc * i - r * i * i))
+        v = sc.voltage(sc.energy_upper_j)
+        i_sc = min(sc.max_current_a, v / (2 * sc.esr_ohm))
+        p_sc = v * i_sc - sc.esr_ohm * i_sc**2
+        return p_batt + min(cv.rated_power_w, cv.bus_power(p_sc))
+
+    def _check_static_feasibility(self):
+        p_max = self.max_deliverable_power_w()
+        over = np.flatnonzero(self.stages.P_D > p_max)
+        if over.size:
+            k = int(over[0])
+            raise InfeasibleProblemError(
+                f"infeasible: stage {k} (at {self.stages.s[k]:.0f} m) demands "
+                f"{self.stages.P_D[k] / 1e3:.1f} kW at the DC bus, battery and SC together deliver "
+                f"at most {p_max / 1e3:.1f} kW ({over.size} stages exceed it); a larger battery "
+                "or SC bank, or cap_demand with a weaker motor, would be needed"
+            )
+
+    def describe(self) -> str:
+        """A few lines: stages, stores, windows, terminal condition."""
+        st, bat, sc = self.stages, self.battery, self.supercapacitor
+        e = st.energy_summary()
+        return "\n".join(
+            [
+                f"problem {self.name}: {st.n} {st.kind}-based stages ({st.dt_mode}), "
+                f"{st.dt.sum():.0f} s, {st.ds.sum() / 1000:.2f} km",
+                f"  demand at the bus: +{e['bus_positive_J'] / 3.6e6:.2f} kWh / "
+                f"{e['bus_negative_J'] / 3.6e6:.2f} kWh, peak {st.P_D.max() / 1e3:.1f} kW",
+                f"  battery {bat.capacity_ah:.0f} Ah, SoC {self.soc_batt_initial:.2f} in "
+                f"{bat.soc_min:.2f}..{bat.soc_max:.2f}; SC {sc.energy_max_j / 3.6e6 * 1e3:.0f} Wh, "
+                f"SoC {self.soc_sc_initial:.2f} in {sc.soc_min:.2f}..{sc.soc_max:.2f}; terminal "
+                f"{self.terminal_sc}; c_I = {self.current_weight:g} W/A2",
+            ]
+        )

@@ -1,0 +1,480 @@
+"""Route readers: bundled drive cycles, CSV files and GPX tracks (DESIGN section 3).
+
+* Drive cycle (time, speed, grade or elevation): distance by the trapezoid rule (exact for
+  constant acceleration between samples); a run of zero-speed samples becomes one stop with its
+  dwell time; grade given as rise over run is converted with atan.
+* CSV: ``time_s`` + speed (a cycle), or ``distance_m``/``distance_km`` + speed (a profile along
+  the road, optional ``dwell_s`` at points of zero speed); speed as ``speed_mps`` or
+  ``speed_kmh``; optional ``elevation_m`` or ``grade`` (rise over run) or ``grade_pct``.
+* GPX: lat/lon/elevation; speed from timestamps, from a per-point ``<speed>``, or a constant
+  cruise speed. Horizontal distance is the WGS-84 geodesic (Vincenty's inverse formula); the
+  elevation is smoothed over a distance window before the grade is taken from it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InvalidRouteError, UnknownNameError
+from .route import Route
+
+CYCLE_ALIASES = {
+    "vecto-urban": "vecto_urban_bus_13m",
+    "vecto_urban": "vecto_urban_bus_13m",
+    "wltc": "wltc_class3b",
+    "wltc3b": "wltc_class3b",
+}
+
+
+def bundled_cycles() -> list[str]:
+    """Names of the drive cycles shipped with emsopt (see emsopt/data/cycles/README.md)."""
+    folder = resources.files("emsopt") / "data" / "cycles"
+    return sorted(p.name[:-4] for p in folder.iterdir() if p.name.endswith(".csv"))
+
+
+def load_cycle(name: str) -> Route:
+    """A bundled drive cycle by name (``emsopt.readers.bundled_cycles()`` lists them)."""
+    key = CYCLE_ALIASES.get(name, name)
+    names = bundled_cycles()
+    if key not in names:
+        raise UnknownNameError(
+            f"unknown drive cycle '{name}'; bundled cycles are: {', '.join(names)}"
+        )
+    text = (resources.files("emsopt") / "data" / "cycles" / f"{key}.csv").read_text()
+    route = _read_csv_text(text, source=f"bundled cycle {key} (emsopt/data/cycles/README.md)")
+    object.__setattr__(route, "name", key)
+    return route
+
+
+# --------------------------------------------------------------------------------------------
+# Drive cycles
+# --------------------------------------------------------------------------------------------
+def from_cycle(
+    time_s, speed_mps, grade=None, elevation_m=None, *, name="cycle", source=""
+) -> Route:
+    """A route from a drive cycle sampled in time.
+
+    Args:
+        time_s: sample times [s], strictly increasing.
+        speed_mps: speed at each sample [m/s], >= 0.
+        grade: rise over run at each sample (0.05 = 5 %), optional.
+        elevation_m: elevation at each sample [m], optional (not with grade).
+    """
+    t = _column("time_s", time_s)
+    v = _column("speed_mps", speed_mps)
+    if t.size < 2:
+        raise InvalidRouteError(f"{name}: {t.size} sample(s); a drive cycle needs at least 2")
+    if v.size != t.size:
+        raise InvalidRouteError(f"{name}: {t.size} times but {v.size} speeds")
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise InvalidRouteError(
+            f"{name}: time does not increase at index {i} ({t[i]} s after {t[i - 1]} s); "
+            "valid is strictly increasing time"
+        )
+    _check_speed(name, v)
+    ds = 0.5 * (v[:-1] + v[1:]) * np.diff(t)
+    s = np.concatenate([[0.0], np.cumsum(ds)])
+    if grade is not None and elevation_m is not None:
+        raise InvalidRouteError(f"{name}: give either grade or elevation, not both")
+    if elevation_m is not None:
+        z = _column("elevation_m", elevation_m)
+    else:
+        g = np.zeros_like(t) if grade is None else _column("grade", grade)
+        theta = np.arctan(0.5 * (g[:-1] + g[1:]))
+        z = np.concatenate([[0.0], np.cumsum(ds * np.sin(theta))])
+    return _collapse_standstill(s, v, z, np.diff(t), name=name, source=source)
+
+
+def _collapse_standstill(s, v, z, dt, *, name, source) -> Route:
+    """Merge samples that do not move (ds = 0) into one knot and a stop with their dwell."""
+    keep = [0]
+    stops_s, stops_dwell = [], []
+    dwell = 0.0
+    for i in range(1, s.size):
+        if s[i] - s[keep[-1]] <= 1e-9 * max(1.0, abs(s[i])):
+            dwell += dt[i - 1]
+            continue
+        if dwell > 0:
+            stops_s.append(s[keep[-1]])
+            stops_dwell.append(dwell)
+            dwell = 0.0
+        keep.append(i)
+    if dwell > 0:
+        stops_s.append(s[keep[-1]])
+        stops_dwell.append(dwell)
+    keep = np.array(keep)
+    if keep.size < 2:
+        raise InvalidRouteError(f"{name}: the vehicle never moves; a route needs distance > 0")
+    v_k = v[keep].copy()
+    for p in stops_s:  # stop knots have speed 0 by construction (both neighbours were 0)
+        v_k[np.searchsorted(s[keep], p)] = 0.0
+    return Route(
+        s_m=s[keep],
+        v_mps=v_k,
+        z_m=z[keep],
+        stop_s_m=np.array(stops_s),
+        stop_dwell_s=np.array(stops_dwell),
+        name=name,
+        source=source,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# CSV
+# --------------------------------------------------------------------------------------------
+def read_csv(path, *, name: str | None = None) -> Route:
+    """A route from a CSV file (columns as in the module docstring)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise InvalidRouteError(f"cannot read CSV route '{path}': {exc.strerror}") from None
+    route = _read_csv_text(text, source=str(path))
+    object.__setattr__(route, "name", name or path.stem)
+    return route
+
+
+def _read_csv_text(text: str, *, source: str) -> Route:
+    rows = list(csv.reader(io.StringIO(text)))
+    rows = [r for r in rows if r and any(c.strip() for c in r) and not r[0].startswith("#")]
+    if not rows:
+        raise InvalidRouteError(f"{source}: empty CSV; expected a header and at least 2 rows")
+    header = [h.strip() for h in rows[0]]
+    known = {
+        "time_s", "distance_m", "distance_km", "speed_mps", "speed_kmh",
+        "elevation_m", "grade", "grade_pct", "dwell_s",
+    }  # fmt: skip
+    unknown = [h for h in header if h not in known]
+    if unknown:
+        raise InvalidRouteError(
+            f"{source}: unknown column '{unknown[0]}'; valid columns are {', '.join(sorted(known))}"
+        )
+    if len(set(header)) != len(header):
+        raise InvalidRouteError(f"{source}: a column name appears twice in the header {header}")
+    data = {h: [] for h in header}
+    for line_no, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise InvalidRouteError(
+                f"{source}: row {line_no} has {len(row)} fields, the header has {len(header)}"
+            )
+        for h, cell in zip(header, row):
+            try:
+                data[h].append(float(cell))
+            except ValueError:
+                raise InvalidRouteError(
+                    f"{source}: row {line_no}, column '{h}': '{cell}' is not a number"
+                ) from None
+    cols = {h: np.array(vals) for h, vals in data.items()}
+    for h, a in cols.items():
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:
+            raise InvalidRouteError(
+                f"{source}: column '{h}', data row {bad[0] + 1} is {a[bad[0]]}; valid is a finite number"
+            )
+    if "speed_mps" in cols and "speed_kmh" in cols:
+        raise InvalidRouteError(f"{source}: give speed_mps or speed_kmh, not both")
+    if "speed_mps" in cols:
+        v = cols["speed_mps"]
+    elif "speed_kmh" in cols:
+        v = cols["speed_kmh"] / 3.6
+    else:
+        raise InvalidRouteError(f"{source}: no speed column; add speed_mps or speed_kmh")
+    if "grade" in cols and "grade_pct" in cols:
+        raise InvalidRouteError(f"{source}: give grade or grade_pct, not both")
+    grade = cols.get("grade", cols["grade_pct"] / 100 if "grade_pct" in cols else None)
+    elevation = cols.get("elevation_m")
+    if grade is not None and elevation is not None:
+        raise InvalidRouteError(f"{source}: give either a grade or an elevation column, not both")
+    if "time_s" in cols:
+        if "distance_m" in cols or "distance_km" in cols or "dwell_s" in cols:
+            raise InvalidRouteError(
+                f"{source}: a time-based CSV (time_s) takes no distance or dwell column"
+            )
+        return from_cycle(cols["time_s"], v, grade, elevation, name="csv", source=source)
+    if "distance_m" in cols:
+        s = cols["distance_m"]
+    elif "distance_km" in cols:
+        s = cols["distance_km"] * 1000.0
+    else:
+        raise InvalidRouteError(
+            f"{source}: no time_s or distance column; add time_s (a drive cycle) or "
+            "distance_m (a profile along the road)"
+        )
+    return from_profile(s, v, grade, elevation, dwell_s=cols.get("dwell_s"), source=source)
+
+
+def from_profile(
+    distance_m, speed_mps, grade=None, elevation_m=None, *, dwell_s=None, name="profile", source=""
+) -> Route:
+    """A route from a speed profile along the road (distance strictly increasing)."""
+    s = _column("distance_m", distance_m)
+    v = _column("speed_mps", speed_mps)
+    if s.size < 2:
+        raise InvalidRouteError(f"{name}: {s.size} point(s); a route needs at least 2 points")
+    _check_speed(name, v)
+    if grade is not None and elevation_m is not None:
+        raise InvalidRouteError(f"{name}: give either grade or elevation, not both")
+    if elevation_m is not None:
+        z = _column("elevation_m", elevation_m)
+    else:
+        g = np.zeros_like(s) if grade is None else _column("grade", grade)
+        theta = np.arctan(0.5 * (g[:-1] + g[1:]))
+        z = np.concatenate([[0.0], np.cumsum(np.diff(s) * np.sin(theta))])
+    stops_s, stops_dwell = np.zeros(0), np.zeros(0)
+    if dwell_s is not None:
+        d = _column("dwell_s", dwell_s)
+        bad = np.flatnonzero((d > 0) & (v > 0))
+        if bad.size:
+            raise InvalidRouteError(
+                f"{name}: dwell {d[bad[0]]} s at index {bad[0]} where the speed is "
+                f"{v[bad[0]]} m/s; a dwell needs speed 0"
+            )
+        stops_s, stops_dwell = s[d > 0], d[d > 0]
+    return Route(s, v, z, stops_s, stops_dwell, name=name, source=source)
+
+
+# --------------------------------------------------------------------------------------------
+# GPX
+# --------------------------------------------------------------------------------------------
+def read_gpx(
+    path,
+    *,
+    cruise_speed_kmh: float | None = None,
+    smoothing_m: float = 50.0,
+    stop_speed_mps: float = 0.5,
+    name: str | None = None,
+) -> Route:
+    """A route from a GPX track (or route) with elevation.
+
+    Speed comes from the timestamps, else from a ``<speed>`` per point [m/s], else from
+    ``cruise_speed_kmh`` (constant speed all along). With timestamps, a leg slower than
+    ``stop_speed_mps`` is standstill: its time becomes a dwell and its distance (GPS jitter) is
+    dropped; a moving leg between two standstills gets a triangular speed profile with the same
+    mean speed. Elevation is smoothed by a centred moving average over ``smoothing_m`` metres.
+    """
+    import gpxpy
+    import gpxpy.gpx
+
+    path = Path(path)
+    label = name or path.stem
+    try:
+        gpx = gpxpy.parse(path.read_text())
+    except OSError as exc:
+        raise InvalidRouteError(f"cannot read GPX '{path}': {exc.strerror}") from None
+    except Exception as exc:  # gpxpy raises several types for malformed XML
+        raise InvalidRouteError(f"{path}: malformed GPX ({str(exc).splitlines()[0]})") from None
+    pts = [p for trk in gpx.tracks for seg in trk.segments for p in seg.points]
+    if not pts:
+        pts = [p for rte in gpx.routes for p in rte.points]
+    if len(pts) < 2:
+        raise InvalidRouteError(f"{path}: {len(pts)} point(s); a GPX route needs at least 2")
+    missing = [i for i, p in enumerate(pts) if p.elevation is None]
+    if missing:
+        raise InvalidRouteError(
+            f"{path}: point {missing[0]} has no elevation (<ele>); emsopt needs the elevation "
+            "of every point to compute the grade"
+        )
+    lat = np.array([p.latitude for p in pts], float)
+    lon = np.array([p.longitude for p in pts], float)
+    ele = np.array([p.elevation for p in pts], float)
+    dx = geodesic_distance_m(lat[:-1], lon[:-1], lat[1:], lon[1:])
+    x = np.concatenate([[0.0], np.cumsum(dx)])
+    if x[-1] <= 0:
+        raise InvalidRouteError(
+            f"{path}: all points are at the same place; the route has no length"
+        )
+    z = smooth_elevation(x, ele, smoothing_m)
+    source = f"GPX {path}"
+    times = [p.time for p in pts]
+    speeds = [p.speed for p in pts]
+    if all(t is not None for t in times):
+        t = np.array([(tt - times[0]).total_seconds() for tt in times])
+        return _gpx_timed(x, z, t, stop_speed_mps, label, source, lat, lon, path)
+    if all(s is not None for s in speeds):
+        keep = np.concatenate([[True], dx > 0])
+        v = np.array(speeds, float)[keep]
+        xs, zs = x[keep], z[keep]
+        s = _along_road(xs, zs)
+        return _with_track(from_profile(s, v, elevation_m=zs, name=label, source=source), lat, lon)
+    if cruise_speed_kmh is None:
+        raise InvalidRouteError(
+            f"{path}: the GPX has neither timestamps nor a speed per point; give a constant "
+            "cruise speed (cruise_speed_kmh, CLI/scenario key route.cruise_speed_kmh)"
+        )
+    if not (cruise_speed_kmh > 0 and math.isfinite(cruise_speed_kmh)):
+        raise InvalidRouteError(f"cruise_speed_kmh: got {cruise_speed_kmh}, valid is > 0")
+    keep = np.concatenate([[True], dx > 0])
+    xs, zs = x[keep], z[keep]
+    s = _along_road(xs, zs)
+    v = np.full(s.size, cruise_speed_kmh / 3.6)
+    return _with_track(from_profile(s, v, elevation_m=zs, name=label, source=source), lat, lon)
+
+
+def _with_track(route: Route, lat, lon) -> Route:
+    object.__setattr__(route, "lat_deg", lat)
+    object.__setattr__(route, "lon_deg", lon)
+    return route
+
+
+def _along_road(x, z):
+    """Distance along the road from horizontal distance x and elevation z."""
+    return np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(z)))])
+
+
+def _gpx_timed(x, z, t, stop_speed, label, source, lat, lon, path) -> Route:
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        raise InvalidRouteError(
+            f"{path}: timestamp of point {bad[0] + 1} does not come after point {bad[0]}; "
+            "valid is strictly increasing time"
+        )
+    dx = np.diff(x)
+    moving = dx / dt >= stop_speed
+    if not moving.any():
+        raise InvalidRouteError(f"{path}: the track never moves faster than {stop_speed} m/s")
+    # Knot positions: horizontal distance with standstill legs removed.
+    xs = [0.0]
+    zs = [z[0]]
+    leg_speed = []
+    stops = {}
+    for i in range(dx.size):
+        if moving[i]:
+            xs.append(xs[-1] + dx[i])
+            zs.append(z[i + 1])
+            leg_speed.append(dx[i] / dt[i])
+        else:
+            stops[len(xs) - 1] = stops.get(len(xs) - 1, 0.0) + dt[i]
+    xs, zs, w = np.array(xs), np.array(zs), np.array(leg_speed)
+    s = _along_road(xs, zs)
+    w = w * np.diff(s) / np.diff(xs)  # leg speed along the road
+    n = s.size
+    v = np.zeros(n)
+    for k in range(n):
+        if k in stops:
+            continue  # standstill: 0
+        left = w[k - 1] if k > 0 else None
+        right = w[k] if k < n - 1 else None
+        v[k] = np.mean([x_ for x_ in (left, right) if x_ is not None])
+    # a moving leg between two zero-speed knots: triangle profile with the same mean speed
+    s_out, v_out, z_out = [s[0]], [v[0]], [zs[0]]
+    for k in range(n - 1):
+        if v[k] == 0 and v[k + 1] == 0:
+            s_out.append(0.5 * (s[k] + s[k + 1]))
+            v_out.append(2.0 * w[k])
+            z_out.append(0.5 * (zs[k] + zs[k + 1]))
+        s_out.append(s[k + 1])
+        v_out.append(v[k + 1])
+        z_out.append(zs[k + 1])
+    stop_s = np.array([s[k] for k in sorted(stops)])
+    stop_dwell = np.array([stops[k] for k in sorted(stops)])
+    route = Route(
+        np.array(s_out), np.array(v_out), np.array(z_out), stop_s, stop_dwell,
+        name=label, source=source,
+    )  # fmt: skip
+    return _with_track(route, lat, lon)
+
+
+def smooth_elevation(x, z, window_m: float):
+    """Centred moving average of z over a distance window [m] (resampled at <= 1 m)."""
+    if window_m <= 0:
+        return np.asarray(z, float)
+    step = min(1.0, window_m / 10.0)
+    grid = np.arange(x[0], x[-1] + step, step)
+    zg = np.interp(grid, x, z)
+    half = max(1, int(round(window_m / step / 2)))
+    padded = np.concatenate([np.full(half, zg[0]), zg, np.full(half, zg[-1])])
+    kernel = np.ones(2 * half + 1) / (2 * half + 1)
+    smooth = np.convolve(padded, kernel, mode="valid")
+    return np.interp(x, grid, smooth)
+
+
+_WGS84_A = 6378137.0
+_WGS84_F = 1 / 298.257223563
+
+
+def geodesic_distance_m(lat1, lon1, lat2, lon2, *, iterations: int = 200):
+    """Distance on the WGS-84 ellipsoid [m] between points in degrees (Vincenty 1975, inverse
+    formula); falls back to the spherical haversine where Vincenty does not converge
+    (nearly antipodal points, never consecutive track points)."""
+    a, f = _WGS84_A, _WGS84_F
+    b = a * (1 - f)
+    phi1, phi2 = np.radians(np.asarray(lat1, float)), np.radians(np.asarray(lat2, float))
+    L = np.radians(np.asarray(lon2, float) - np.asarray(lon1, float))
+    U1 = np.arctan((1 - f) * np.tan(phi1))
+    U2 = np.arctan((1 - f) * np.tan(phi2))
+    sU1, cU1, sU2, cU2 = np.sin(U1), np.cos(U1), np.sin(U2), np.cos(U2)
+    lam = L.copy()
+    for _ in range(iterations):
+        sl, cl = np.sin(lam), np.cos(lam)
+        sin_sigma = np.sqrt((cU2 * sl) ** 2 + (cU1 * sU2 - sU1 * cU2 * cl) ** 2)
+        cos_sigma = sU1 * sU2 + cU1 * cU2 * cl
+        sigma = np.arctan2(sin_sigma, cos_sigma)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sin_alpha = np.where(sin_sigma > 0, cU1 * cU2 * sl / sin_sigma, 0.0)
+            cos2_alpha = 1 - sin_alpha**2
+            cos_2sm = np.where(cos2_alpha > 0, cos_sigma - 2 * sU1 * sU2 / cos2_alpha, 0.0)
+        C = f / 16 * cos2_alpha * (4 + f * (4 - 3 * cos2_alpha))
+        lam_new = L + (1 - C) * f * sin_alpha * (
+            sigma + C * sin_sigma * (cos_2sm + C * cos_sigma * (-1 + 2 * cos_2sm**2))
+        )
+        done = np.all(np.abs(lam_new - lam) < 1e-12)
+        lam = lam_new
+        if done:
+            break
+    u2 = cos2_alpha * (a**2 - b**2) / b**2
+    A = 1 + u2 / 16384 * (4096 + u2 * (-768 + u2 * (320 - 175 * u2)))
+    B = u2 / 1024 * (256 + u2 * (-128 + u2 * (74 - 47 * u2)))
+    d_sigma = (
+        B
+        * sin_sigma
+        * (
+            cos_2sm
+            + B
+            / 4
+            * (
+                cos_sigma * (-1 + 2 * cos_2sm**2)
+                - B / 6 * cos_2sm * (-3 + 4 * sin_sigma**2) * (-3 + 4 * cos_2sm**2)
+            )
+        )
+    )
+    dist = b * A * (sigma - d_sigma)
+    if not np.all(np.isfinite(dist)):
+        hav = (
+            2
+            * 6371008.8
+            * np.arcsin(
+                np.sqrt(
+                    np.sin((phi2 - phi1) / 2) ** 2
+                    + np.cos(phi1) * np.cos(phi2) * np.sin(L / 2) ** 2
+                )
+            )
+        )
+        dist = np.where(np.isfinite(dist), dist, hav)
+    return dist
+
+
+def _column(name, value) -> np.ndarray:
+    a = np.asarray(value, dtype=float).ravel()
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise InvalidRouteError(
+            f"{name} at index {bad[0]} is {a[bad[0]]}; valid is a finite number"
+        )
+    return a
+
+
+def _check_speed(name, v):
+    bad = np.flatnonzero(v < 0)
+    if bad.size:
+        raise InvalidRouteError(
+            f"{name}: negative speed {v[bad[0]]} m/s at index {bad[0]}; valid is speed >= 0"
+        )

@@ -1,0 +1,246 @@
+"""Result: what simulate() made of a method's decisions: trajectories, metrics, ledger, plots."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .physics import COL
+
+# DESIGN section 7: the JSON fields of every result, in this order.
+METRIC_FIELDS = (
+    "method", "status", "objective_J", "battery_chemical_energy_J", "soc_batt_initial",
+    "soc_batt_final", "soc_batt_delta", "soc_sc_initial", "soc_sc_final", "c_rate_mean",
+    "c_rate_max", "c_rate_std", "improvement_pct", "battery_loss_J", "sc_loss_J",
+    "converter_loss_J", "friction_brake_J", "ledger_residual", "solve_time_s", "lower_bound_J",
+    "gap_pct", "feasible",
+)  # fmt: skip
+
+
+@dataclass
+class Result:
+    """One method's run through the plant.
+
+    Attributes: ``problem``, ``method``, ``options``, ``status`` ("ok", "infeasible": a demand
+    the battery could not cover, "terminal_violated": the SC misses its terminal condition),
+    ``feasible``, ``violations`` (stage indices with a shortfall), ``metrics`` (dict, DESIGN
+    section 7 plus extras), per-stage arrays through :meth:`to_pandas`.
+    """
+
+    problem: object
+    method: str
+    options: dict
+    table: np.ndarray  # (N, physics.NCOL)
+    soc: np.ndarray  # (N + 1,)
+    e_sc: np.ndarray  # (N + 1,)
+    solve_time_s: float = 0.0
+    predicted_objective_J: float | None = None
+    info: dict = field(default_factory=dict)
+    decision_times_s: np.ndarray | None = None
+    reference_soc_delta: float | None = None
+    lower_bound_J: float | None = None
+
+    def __post_init__(self):
+        if not np.all(np.isfinite(self.table)) or not np.all(np.isfinite(self.soc)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(self.table), axis=1))[0])
+            from .errors import SolverError
+
+            raise SolverError(f"plant produced a non-finite value at stage {bad} ({self.method})")
+        self.metrics = self._metrics()
+
+    # --- per-stage access ---------------------------------------------------------------------
+    def __getitem__(self, name: str) -> np.ndarray:
+        """A per-stage column of the plant table (physics.COLUMNS), e.g. result['P_B']."""
+        return self.table[:, COL[name]]
+
+    @property
+    def violations(self) -> np.ndarray:
+        """Stages where the battery could not cover the demand (shortfall > 0)."""
+        return np.flatnonzero(self["shortfall"] > 0)
+
+    @property
+    def terminal_ok(self) -> bool:
+        return self.problem.terminal_ok(self.e_sc[-1])
+
+    @property
+    def status(self) -> str:
+        if self.violations.size:
+            return "infeasible"
+        if not self.terminal_ok:
+            return "terminal_violated"
+        return "ok"
+
+    @property
+    def feasible(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def objective_J(self) -> float:
+        return self.metrics["objective_J"]
+
+    @property
+    def gap_pct(self) -> float | None:
+        return self.metrics["gap_pct"]
+
+    def set_lower_bound(self, lower_bound_J: float | None) -> None:
+        """Record a certified lower bound (from a relaxation) and fill gap_pct."""
+        self.lower_bound_J = lower_bound_J
+        self.metrics = self._metrics()
+
+    # --- metrics -----------------------------------------------------------------------------
+    def _metrics(self) -> dict:
+        p = self.problem
+        st = p.stages
+        dt = st.dt
+        t = self.table
+        i_b = t[:, COL["I_B"]]
+        q = p.battery.capacity_ah
+        c_rate = np.abs(i_b) / q
+        total_t = float(dt.sum())
+        c_mean = float((c_rate * dt).sum() / total_t)
+        c_std = float(math.sqrt(max(((c_rate - c_mean) ** 2 * dt).sum() / total_t, 0.0)))
+        chem = float((t[:, COL["P_chem"]] * dt).sum())
+        objective = chem + p.current_weight * float((i_b**2 * dt).sum())
+        res = t[:, COL["ledger_residual"]]
+        scale = float(((np.abs(t[:, COL["P_chem"]]) + np.abs(t[:, COL["P_sc_int"]])) * dt).sum())
+        ledger = max(abs(float(res.sum())), float(np.abs(res).max())) / max(scale, 1e-300)
+        e_max = p.supercapacitor.energy_max_j
+        d_soc = float(self.soc[0] - self.soc[-1])
+        ref = self.reference_soc_delta
+        improvement = None if ref in (None, 0) else (ref - d_soc) / ref * 100.0
+        gap = None
+        if self.lower_bound_J is not None and self.lower_bound_J != 0:
+            gap = (objective - self.lower_bound_J) / abs(self.lower_bound_J) * 100.0
+        viol = self.violations
+        m = {
+            "method": self.method,
+            "status": self.status,
+            "objective_J": objective,
+            "battery_chemical_energy_J": chem,
+            "soc_batt_initial": float(self.soc[0]),
+            "soc_batt_final": float(self.soc[-1]),
+            "soc_batt_delta": d_soc,
+            "soc_sc_initial": float(self.e_sc[0] / e_max),
+            "soc_sc_final": float(self.e_sc[-1] / e_max),
+            "c_rate_mean": c_mean,
+            "c_rate_max": float(c_rate.max()),
+            "c_rate_std": c_std,
+            "improvement_pct": improvement,
+            "battery_loss_J": float((t[:, COL["battery_loss"]] * dt).sum()),
+            "sc_loss_J": float((t[:, COL["sc_loss"]] * dt).sum()),
+            "converter_loss_J": float((t[:, COL["converter_loss"]] * dt).sum()),
+            "friction_brake_J": float((t[:, COL["P_brake"]] * dt).sum()),
+            "ledger_residual": ledger,
+            "solve_time_s": float(self.solve_time_s),
+            "lower_bound_J": self.lower_bound_J,
+            "gap_pct": gap,
+            "feasible": self.status == "ok",
+            # extras
+            "predicted_objective_J": self.predicted_objective_J,
+            "shortfall_J": float((t[:, COL["shortfall"]] * dt).sum()),
+            "first_violation_stage": int(viol[0]) if viol.size else None,
+            "clipped_stages": int(t[:, COL["clipped"]].sum()),
+            "vehicle_friction_brake_J": float((st.P_friction_wheel * dt).sum()),
+            "demand_cut_J": float((st.P_cut * dt).sum()),
+            "decision_time_max_s": None
+            if self.decision_times_s is None
+            else float(self.decision_times_s.max()),
+        }
+        return m
+
+    def to_dict(self) -> dict:
+        """Metrics as a JSON-ready dict (DESIGN section 7 fields first, then extras)."""
+        d = {k: self.metrics[k] for k in METRIC_FIELDS}
+        d.update({k: v for k, v in self.metrics.items() if k not in d})
+        return d
+
+    def to_pandas(self):
+        """Per-stage trajectories (one row per stage; states at the stage start and end)."""
+        import pandas as pd
+
+        st = self.problem.stages
+        e_max = self.problem.supercapacitor.energy_max_j
+        cols = {
+            "s_m": st.s, "t_s": st.t, "dt_s": st.dt, "ds_m": st.ds, "v_mps": st.v,
+            "P_D_W": st.P_D,
+        }  # fmt: skip
+        for name in (
+            "P_cv_request", "P_cv", "P_sc", "I_sc", "P_sc_int", "V_sc", "P_B", "I_B", "P_chem",
+            "Voc", "R_B", "P_brake", "shortfall", "battery_loss", "sc_loss", "converter_loss",
+        ):  # fmt: skip
+            unit = {"I_sc": "_A", "I_B": "_A", "V_sc": "_V", "Voc": "_V", "R_B": "_Ohm"}.get(
+                name, "_W"
+            )
+            cols[name + unit] = self[name]
+        cols["soc_batt"] = self.soc[:-1]
+        cols["soc_batt_end"] = self.soc[1:]
+        cols["E_sc_J"] = self.e_sc[:-1]
+        cols["E_sc_end_J"] = self.e_sc[1:]
+        cols["soc_sc"] = self.e_sc[:-1] / e_max
+        cols["soc_sc_end"] = self.e_sc[1:] / e_max
+        cols["c_rate"] = np.abs(self["I_B"]) / self.problem.battery.capacity_ah
+        return pd.DataFrame(cols)
+
+    def summary(self) -> str:
+        """A short text report."""
+        m = self.metrics
+        lines = [
+            f"{self.method or 'result'} on {self.problem.name}: {m['status']}",
+            f"  objective {m['objective_J'] / 3.6e6:.4f} kWh (battery chemical "
+            f"{m['battery_chemical_energy_J'] / 3.6e6:.4f} kWh)",
+            f"  battery SoC {m['soc_batt_initial']:.4f} -> {m['soc_batt_final']:.4f} "
+            f"(delta {m['soc_batt_delta'] * 100:.3f} %), C-rate mean {m['c_rate_mean']:.3f} "
+            f"max {m['c_rate_max']:.3f} std {m['c_rate_std']:.3f} 1/h",
+            f"  SC SoC {m['soc_sc_initial']:.3f} -> {m['soc_sc_final']:.3f}",
+            f"  losses: battery {m['battery_loss_J'] / 3.6e6:.4f}, SC {m['sc_loss_J'] / 3.6e6:.4f}, "
+            f"converter {m['converter_loss_J'] / 3.6e6:.4f}, friction brakes "
+            f"{m['friction_brake_J'] / 3.6e6:.4f} kWh",
+            f"  ledger residual {m['ledger_residual']:.2e}, solve time {m['solve_time_s']:.4f} s",
+        ]
+        if m["improvement_pct"] is not None:
+            lines.append(
+                f"  improvement vs battery only without recuperation {m['improvement_pct']:.2f} %"
+            )
+        if m["first_violation_stage"] is not None:
+            k = m["first_violation_stage"]
+            lines.append(
+                f"  VIOLATION: first at stage {k}, shortfall {self['shortfall'][k] / 1e3:.2f} kW "
+                f"({self.violations.size} stages, {m['shortfall_J'] / 3.6e6:.4f} kWh in all)"
+            )
+        return "\n".join(lines)
+
+    def plot(self, axes=None, *, x: str | None = None):
+        """Demand, battery and SC power, and both SoCs (the thesis's figures 3.4 to 3.6).
+
+        x: "distance" (default for position-based stages) or "time". Returns the figure.
+        """
+        import matplotlib.pyplot as plt
+
+        st = self.problem.stages
+        x = x or ("distance" if st.kind == "position" else "time")
+        if x == "distance":
+            xs, xlabel = np.concatenate([st.s, [st.s[-1] + st.ds[-1]]]) / 1000, "distance [km]"
+        else:
+            xs, xlabel = np.concatenate([st.t, [st.t[-1] + st.dt[-1]]]), "time [s]"
+        if axes is None:
+            fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+        fig = axes[0].figure
+        step = dict(where="post")
+        axes[0].step(xs[:-1], st.P_D / 1e3, color="k", lw=0.8, label="demand P_D", **step)
+        axes[0].set_ylabel("power [kW]")
+        axes[0].legend(loc="upper right")
+        axes[1].step(xs[:-1], self["P_B"] / 1e3, lw=0.8, label="battery P_B", **step)
+        axes[1].step(xs[:-1], self["P_cv"] / 1e3, lw=0.8, label="SC via converter P_cv", **step)
+        axes[1].set_ylabel("power [kW]")
+        axes[1].legend(loc="upper right")
+        e_max = self.problem.supercapacitor.energy_max_j
+        axes[2].plot(xs, self.soc * 100, label="battery SoC")
+        axes[2].plot(xs, self.e_sc / e_max * 100, label="SC SoC (energy)")
+        axes[2].set_ylabel("SoC [%]")
+        axes[2].set_xlabel(xlabel)
+        axes[2].legend(loc="lower left")
+        axes[0].set_title(f"{self.method} on {self.problem.name}")
+        fig.tight_layout()
+        return fig

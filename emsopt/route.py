@@ -1,0 +1,230 @@
+"""Route: where the vehicle goes and how fast (DESIGN section 3).
+
+A route is a list of knots along the road: distance travelled s [m] (strictly increasing),
+speed v [m/s] and elevation z [m], plus stops (a position and a dwell time). Between two knots
+the acceleration is constant, so v^2 is linear in s, the travel time of a segment is
+2 ds / (v_i + v_{i+1}) and v is linear in time: a 1 Hz drive cycle is represented exactly. The
+grade between two knots is theta = asin(dz / ds), so the potential energy of a route is exactly
+M g (z_end - z_start).
+
+Readers live in :mod:`emsopt.readers`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InvalidRouteError
+
+
+@dataclass(frozen=True)
+class Route:
+    """Knots (s [m], v [m/s], z [m]) and stops (position [m], dwell [s]).
+
+    Args:
+        s_m: distance along the road at each knot, strictly increasing, starting anywhere.
+        v_mps: speed at each knot, >= 0; two consecutive knots may not both be 0.
+        z_m: elevation at each knot; |dz| <= ds between knots.
+        stop_s_m, stop_dwell_s: standstill positions (at knots with speed 0) and dwell times.
+        name, source: a label and where the route came from.
+        lat_deg, lon_deg: optional track for drawing (GPX routes).
+    """
+
+    s_m: np.ndarray
+    v_mps: np.ndarray
+    z_m: np.ndarray
+    stop_s_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    stop_dwell_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    name: str = "route"
+    source: str = ""
+    lat_deg: np.ndarray | None = None
+    lon_deg: np.ndarray | None = None
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        s = _finite_array("distance", self.s_m)
+        v = _finite_array("speed", self.v_mps)
+        z = _finite_array("elevation", self.z_m)
+        if s.size < 2:
+            raise InvalidRouteError(
+                f"route '{self.name}': {s.size} point(s); a route needs at least 2 points "
+                "with increasing distance"
+            )
+        if v.size != s.size or z.size != s.size:
+            raise InvalidRouteError(
+                f"route '{self.name}': {s.size} distances, {v.size} speeds, {z.size} elevations; "
+                "give one of each per point"
+            )
+        ds = np.diff(s)
+        bad = np.flatnonzero(ds <= 0)
+        if bad.size:
+            i = int(bad[0]) + 1
+            raise InvalidRouteError(
+                f"route '{self.name}': distance does not increase at index {i} "
+                f"({s[i]} m after {s[i - 1]} m); valid is strictly increasing distance"
+            )
+        bad = np.flatnonzero(v < 0)
+        if bad.size:
+            raise InvalidRouteError(
+                f"route '{self.name}': negative speed {v[bad[0]]} m/s at index {bad[0]}; "
+                "valid is speed >= 0"
+            )
+        bad = np.flatnonzero((v[:-1] == 0) & (v[1:] == 0))
+        if bad.size:
+            i = int(bad[0])
+            raise InvalidRouteError(
+                f"route '{self.name}': speed is 0 at both ends of the {ds[i]:.3g} m segment "
+                f"between index {i} and {i + 1}; the vehicle cannot cover distance at zero speed "
+                "(give a speed > 0 or a dwell at one point)"
+            )
+        bad = np.flatnonzero(np.abs(np.diff(z)) > ds * (1 + 1e-12))
+        if bad.size:
+            i = int(bad[0])
+            raise InvalidRouteError(
+                f"route '{self.name}': elevation changes by {z[i + 1] - z[i]:.3g} m over "
+                f"{ds[i]:.3g} m of road between index {i} and {i + 1}; valid is |dz| <= ds"
+            )
+        stop_s = np.asarray(self.stop_s_m, float).ravel()
+        dwell = np.asarray(self.stop_dwell_s, float).ravel()
+        if stop_s.size != dwell.size:
+            raise InvalidRouteError(
+                f"route '{self.name}': {stop_s.size} stop positions for {dwell.size} dwell times"
+            )
+        bad = np.flatnonzero(~np.isfinite(dwell) | (dwell < 0))
+        if bad.size:
+            raise InvalidRouteError(
+                f"route '{self.name}': dwell time {dwell[bad[0]]} s at stop {bad[0]}; valid is >= 0"
+            )
+        if stop_s.size:
+            if np.any(stop_s < s[0]) or np.any(stop_s > s[-1]) or np.any(np.diff(stop_s) < 0):
+                raise InvalidRouteError(
+                    f"route '{self.name}': stop positions must lie within the route "
+                    f"[{s[0]}, {s[-1]}] m in increasing order"
+                )
+            v_at = self.speed_at(stop_s, _s=s, _v=v)
+            bad = np.flatnonzero(v_at > 1e-9)
+            if bad.size:
+                raise InvalidRouteError(
+                    f"route '{self.name}': stop {bad[0]} at {stop_s[bad[0]]} m, where the speed "
+                    f"is {v_at[bad[0]]:.3g} m/s; a stop must be at a point with speed 0"
+                )
+        set_(self, "s_m", s)
+        set_(self, "v_mps", v)
+        set_(self, "z_m", z)
+        set_(self, "stop_s_m", stop_s)
+        set_(self, "stop_dwell_s", dwell)
+
+    # --- profile ------------------------------------------------------------------------------
+    @property
+    def length_m(self) -> float:
+        """Distance from the first to the last knot [m]."""
+        return float(self.s_m[-1] - self.s_m[0])
+
+    @property
+    def theta_rad(self) -> np.ndarray:
+        """Grade angle of each segment between knots [rad]: asin(dz / ds)."""
+        return np.arcsin(np.clip(np.diff(self.z_m) / np.diff(self.s_m), -1.0, 1.0))
+
+    @property
+    def segment_time_s(self) -> np.ndarray:
+        """Moving time of each segment between knots [s] (constant acceleration)."""
+        return 2.0 * np.diff(self.s_m) / (self.v_mps[:-1] + self.v_mps[1:])
+
+    @property
+    def moving_time_s(self) -> float:
+        """Time in motion [s]."""
+        return float(self.segment_time_s.sum())
+
+    @property
+    def dwell_time_s(self) -> float:
+        """Time at standstill [s]."""
+        return float(self.stop_dwell_s.sum())
+
+    @property
+    def duration_s(self) -> float:
+        """Moving plus dwell time [s]."""
+        return self.moving_time_s + self.dwell_time_s
+
+    @property
+    def average_speed_mps(self) -> float:
+        """Average speed in motion [m/s] (length / moving time)."""
+        return self.length_m / self.moving_time_s
+
+    def speed_at(self, s, _s=None, _v=None):
+        """Speed [m/s] at distance s (v^2 linear between knots)."""
+        s_k = self.s_m if _s is None else _s
+        v_k = self.v_mps if _v is None else _v
+        return np.sqrt(np.interp(s, s_k, v_k**2))
+
+    def elevation_at(self, s):
+        """Elevation [m] at distance s (linear between knots)."""
+        return np.interp(s, self.s_m, self.z_m)
+
+    def moving_time_at(self, s):
+        """Moving time [s] from the route's start to distance s (dwell not counted)."""
+        s = np.asarray(s, float)
+        t_knot = np.concatenate([[0.0], np.cumsum(self.segment_time_s)])
+        i = np.clip(np.searchsorted(self.s_m, s, side="right") - 1, 0, self.s_m.size - 2)
+        v_s = self.speed_at(s)
+        rest = s - self.s_m[i]
+        denom = self.v_mps[i] + v_s
+        with np.errstate(invalid="ignore", divide="ignore"):
+            part = np.where(rest > 0, 2.0 * rest / denom, 0.0)
+        return t_knot[i] + part
+
+    def timeline(self):
+        """(t [s], s [m], v [m/s]) over the whole trip including dwell, v linear in t between
+        entries: each stop appears twice (arrival and departure) at the same position."""
+        t_move = self.moving_time_at(self.s_m)
+        ts, ss, vs = [], [], []
+        stop_i = 0
+        acc = 0.0
+        for k, s_k in enumerate(self.s_m):
+            t_k = t_move[k] + acc
+            ts.append(t_k)
+            ss.append(s_k)
+            vs.append(self.v_mps[k])
+            while stop_i < self.stop_s_m.size and abs(self.stop_s_m[stop_i] - s_k) <= 1e-9 * max(
+                1.0, abs(s_k)
+            ):
+                acc += self.stop_dwell_s[stop_i]
+                if self.stop_dwell_s[stop_i] > 0:
+                    ts.append(t_move[k] + acc)
+                    ss.append(s_k)
+                    vs.append(0.0)
+                stop_i += 1
+        return np.array(ts), np.array(ss), np.array(vs)
+
+    def to_pandas(self):
+        """Knots as a DataFrame (distance_m, speed_mps, elevation_m, time_s)."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            {
+                "distance_m": self.s_m,
+                "speed_mps": self.v_mps,
+                "elevation_m": self.z_m,
+                "moving_time_s": self.moving_time_at(self.s_m),
+            }
+        )
+
+    def describe(self) -> str:
+        """One line: length, duration, speed, elevation range and stops."""
+        return (
+            f"{self.name}: {self.length_m / 1000:.2f} km, {self.duration_s:.0f} s "
+            f"({self.dwell_time_s:.0f} s standstill at {self.stop_s_m.size} stops), "
+            f"average moving speed {self.average_speed_mps * 3.6:.1f} km/h, "
+            f"elevation {self.z_m.min():.1f}..{self.z_m.max():.1f} m"
+        )
+
+
+def _finite_array(what: str, value) -> np.ndarray:
+    a = np.asarray(value, dtype=float).ravel()
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise InvalidRouteError(
+            f"{what} at index {bad[0]} is {a[bad[0]]}; valid is a finite number"
+        )
+    return a

@@ -1,0 +1,228 @@
+"""Scenarios: TOML files that name the vehicle, route, discretisation, initial SoCs, windows and
+terminal condition. Bundled ones load by name; overrides ``KEY=VALUE`` (``--set``) take a key
+as 'section.key' or a bare key that is unique across sections."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from .errors import InvalidParameterError, UnknownNameError
+
+DEFAULT_SCENARIO = "bus-vecto-urban"
+
+# section -> key -> (type, doc); "" is the top level
+SCHEMA = {
+    "": {
+        "name": (str, "label of the scenario"),
+        "description": (str, "one line"),
+        "vehicle": (str, "parameter set: bundled name (bus, car) or path to a .toml"),
+    },
+    "route": {
+        "cycle": (str, "bundled drive cycle name"),
+        "file": (str, "path of a CSV or GPX route (relative to the scenario file)"),
+        "cruise_speed_kmh": (float, "GPX without timestamps or speeds: constant speed [km/h]"),
+        "smoothing_m": (float, "GPX: elevation smoothing window [m]"),
+        "stop_speed_mps": (
+            float,
+            "GPX with timestamps: legs slower than this are standstill [m/s]",
+        ),
+    },
+    "discretisation": {
+        "kind": (str, "position or time"),
+        "ds_m": (float, "position-based stage length [m]"),
+        "dt_s": (float, "time-based stage duration [s]"),
+        "dt_mode": (str, "position-based stage time: instant or average"),
+        "cap_demand": (bool, "cap traction beyond the motor's peak instead of an error"),
+    },
+    "problem": {
+        "soc_batt_initial": (float, "battery SoC at the start (fraction)"),
+        "soc_sc_initial": (float, "SC energy-based SoC at the start (fraction)"),
+        "soc_batt_min": (float, "battery SoC window minimum (default: the vehicle's)"),
+        "soc_batt_max": (float, "battery SoC window maximum"),
+        "soc_sc_min": (float, "SC SoC window minimum (energy-based)"),
+        "soc_sc_max": (float, "SC SoC window maximum"),
+        "terminal_sc": (str, "sustain (E_N >= E_0), full (E_N = E_max) or free"),
+        "current_weight": (float, "c_I [W/A^2], weight of c_I I_B^2 in the objective"),
+    },
+}
+
+
+def bundled_scenarios() -> list[str]:
+    """Names of the scenarios shipped with emsopt."""
+    folder = resources.files("emsopt") / "data" / "scenarios"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+@dataclass
+class Scenario:
+    """A scenario's values (by section), where it came from, and how to build its problem."""
+
+    data: dict
+    base_dir: Path | None = None
+    source: str = ""
+
+    @property
+    def name(self) -> str:
+        return self.data.get("name", "scenario")
+
+    def with_overrides(self, overrides: dict) -> "Scenario":
+        """A copy with values replaced; keys 'section.key' or unique bare keys; string values
+        are parsed as TOML values (numbers, booleans) or taken as strings."""
+        data = copy.deepcopy(self.data)
+        for key, raw in overrides.items():
+            section, name = resolve_key(key)
+            typ = SCHEMA[section][name][0]
+            value = _coerce(key, raw, typ)
+            (data if section == "" else data.setdefault(section, {}))[name] = value
+        return Scenario(data, self.base_dir, self.source)
+
+    def problem(self):
+        """Build the PowerSplitProblem of this scenario."""
+        from .parameters import load_parameter_set
+        from .problem import PowerSplitProblem
+        from .stages import build_stages
+
+        vehicle = self.data.get("vehicle")
+        if not vehicle:
+            raise InvalidParameterError(f"scenario '{self.name}': no vehicle given")
+        vpath = Path(vehicle)
+        if vpath.suffix == ".toml" and not vpath.is_absolute() and self.base_dir is not None:
+            vehicle = str(self.base_dir / vpath)
+        powertrain = load_parameter_set(vehicle).to_powertrain()
+        route = self.route()
+        disc = self.data.get("discretisation", {})
+        stages = build_stages(
+            route,
+            powertrain,
+            kind=disc.get("kind", "position"),
+            ds=disc.get("ds_m", 20.0),
+            dt=disc.get("dt_s", 1.0),
+            dt_mode=disc.get("dt_mode", "instant"),
+            cap_demand=disc.get("cap_demand", False),
+        )
+        p = self.data.get("problem", {})
+        bat, sc = powertrain.battery, powertrain.supercapacitor
+        return PowerSplitProblem(
+            stages=stages,
+            powertrain=powertrain,
+            soc_batt_initial=p.get("soc_batt_initial", 0.8),
+            soc_sc_initial=p.get("soc_sc_initial", 1.0),
+            soc_batt_window=(
+                p.get("soc_batt_min", bat.soc_min),
+                p.get("soc_batt_max", bat.soc_max),
+            ),
+            soc_sc_window=(p.get("soc_sc_min", sc.soc_min), p.get("soc_sc_max", sc.soc_max)),
+            terminal_sc=p.get("terminal_sc", "sustain"),
+            current_weight=p.get("current_weight", 0.0),
+            name=self.name,
+            route=route,
+        )
+
+    def route(self):
+        """The scenario's Route."""
+        from . import readers
+
+        r = self.data.get("route", {})
+        if ("cycle" in r) == ("file" in r):
+            raise InvalidParameterError(
+                f"scenario '{self.name}': [route] needs exactly one of 'cycle' (a bundled cycle: "
+                f"{', '.join(readers.bundled_cycles())}) or 'file' (a CSV or GPX path)"
+            )
+        if "cycle" in r:
+            return readers.load_cycle(r["cycle"])
+        path = Path(r["file"])
+        if not path.is_absolute() and self.base_dir is not None:
+            path = self.base_dir / path
+        if path.suffix.lower() == ".gpx":
+            return readers.read_gpx(
+                path,
+                cruise_speed_kmh=r.get("cruise_speed_kmh"),
+                smoothing_m=r.get("smoothing_m", 50.0),
+                stop_speed_mps=r.get("stop_speed_mps", 0.5),
+            )
+        if path.suffix.lower() == ".csv":
+            return readers.read_csv(path)
+        raise InvalidParameterError(
+            f"scenario '{self.name}': route file '{path}' is neither .csv nor .gpx"
+        )
+
+
+def resolve_key(key: str):
+    """(section, name) of a scenario key 'section.key' or a unique bare key."""
+    if "." in key:
+        section, _, name = key.partition(".")
+        if section in SCHEMA and name in SCHEMA[section]:
+            return section, name
+    else:
+        hits = [s for s, keys in SCHEMA.items() if key in keys]
+        if len(hits) == 1:
+            return hits[0], key
+    valid = [f"{s}.{k}" if s else k for s, keys in SCHEMA.items() for k in keys]
+    raise InvalidParameterError(f"unknown scenario key '{key}'; valid keys: {', '.join(valid)}")
+
+
+def _coerce(key, raw, typ):
+    value = raw
+    if isinstance(raw, str):
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw
+    if typ is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if typ is str and not isinstance(value, str):
+        value = str(raw)
+    if not isinstance(value, typ) or (typ is float and isinstance(value, bool)):
+        raise InvalidParameterError(f"scenario key '{key}': got {raw!r}, expected a {typ.__name__}")
+    return value
+
+
+def load_scenario(name_or_path=DEFAULT_SCENARIO, overrides: dict | None = None) -> Scenario:
+    """A scenario by bundled name or path to a TOML file, with optional overrides."""
+    p = Path(str(name_or_path))
+    if p.suffix == ".toml" or p.exists():
+        try:
+            text = p.read_text()
+        except OSError as exc:
+            raise InvalidParameterError(f"cannot read scenario '{p}': {exc.strerror}") from None
+        base, source = p.resolve().parent, str(p)
+    else:
+        names = bundled_scenarios()
+        if str(name_or_path) not in names:
+            raise UnknownNameError(
+                f"unknown scenario '{name_or_path}'; bundled scenarios are: {', '.join(names)} "
+                "(or give the path of a .toml file)"
+            )
+        text = (
+            resources.files("emsopt") / "data" / "scenarios" / f"{name_or_path}.toml"
+        ).read_text()
+        base, source = None, f"bundled scenario {name_or_path}"
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InvalidParameterError(f"scenario '{name_or_path}': malformed TOML ({exc})") from None
+    for key, value in data.items():
+        if isinstance(value, dict):
+            if key not in SCHEMA or key == "":
+                raise InvalidParameterError(
+                    f"scenario '{name_or_path}': unknown section [{key}]; sections are "
+                    f"{', '.join(s for s in SCHEMA if s)}"
+                )
+            for k, v in value.items():
+                if k not in SCHEMA[key]:
+                    raise InvalidParameterError(
+                        f"scenario '{name_or_path}': unknown key '{k}' in [{key}]; valid keys: "
+                        f"{', '.join(SCHEMA[key])}"
+                    )
+                value[k] = _coerce(f"{key}.{k}", v, SCHEMA[key][k][0])
+        elif key not in SCHEMA[""]:
+            raise InvalidParameterError(
+                f"scenario '{name_or_path}': unknown key '{key}'; valid top-level keys: "
+                f"{', '.join(SCHEMA[''])}"
+            )
+    scenario = Scenario(data, base, source)
+    return scenario.with_overrides(overrides) if overrides else scenario

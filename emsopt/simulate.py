@@ -1,0 +1,93 @@
+"""simulate(): the ONE plant every method is judged by (DESIGN sections 1 and 4)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .errors import InvalidParameterError, SolverError
+from .physics import NCOL, plant_step, run_plan
+from .policy import Plan, PlantState, Policy
+from .problem import PowerSplitProblem
+from .result import Result
+
+
+def simulate(
+    problem: PowerSplitProblem,
+    decisions: Plan | Policy,
+    *,
+    method: str = "",
+    options: dict | None = None,
+    solve_time_s: float = 0.0,
+    reference_soc_delta: float | None = None,
+) -> Result:
+    """Run the plant over all stages with a Plan (open loop) or a Policy (closed loop).
+
+    The saturation rules of DESIGN section 4 are applied to every request; the result carries
+    the trajectories, the metrics of DESIGN section 7, the energy ledger and, where the battery
+    could not cover a demand, the first violating stage and its shortfall.
+
+    Args:
+        solve_time_s: time the method spent planning [s]; a policy's decision time is added.
+        reference_soc_delta: battery SoC drop of the reference (battery only, no recuperation),
+            for improvement_pct.
+    """
+    st = problem.stages
+    n = st.n
+    out = np.empty((n, NCOL))
+    soc = np.empty(n + 1)
+    e = np.empty(n + 1)
+    args = problem.kernel_args()
+    brake_cap = st.brake_cap
+    decision_times = None
+    if isinstance(decisions, Plan):
+        if len(decisions) != n:
+            raise InvalidParameterError(
+                f"plan has {len(decisions)} stages, the problem has {n}; give one P_cv per stage"
+            )
+        brake = decisions.P_brake if decisions.P_brake is not None else np.zeros(n)
+        run_plan(
+            problem.soc_batt_initial, problem.e_sc_initial, decisions.P_cv, brake, st.P_D,
+            brake_cap, st.dt, *args, out, soc, e,
+        )  # fmt: skip
+        predicted = decisions.predicted_objective_J
+        info = dict(decisions.info)
+    elif isinstance(decisions, Policy):
+        decisions.reset(problem)
+        sc = problem.supercapacitor
+        soc[0], e[0] = problem.soc_batt_initial, problem.e_sc_initial
+        decision_times = np.empty(n)
+        clock = time.perf_counter
+        for k in range(n):
+            state = PlantState(k, soc[k], e[k], e[k] / sc.energy_max_j, float(sc.voltage(e[k])))
+            t0 = clock()
+            u = decisions.decide(k, state)
+            decision_times[k] = clock() - t0
+            try:
+                u = float(u)
+            except (TypeError, ValueError):
+                raise SolverError(
+                    f"policy {method or type(decisions).__name__}: decide() returned {u!r} at "
+                    f"stage {k}; expected a power in W"
+                ) from None
+            if not np.isfinite(u):
+                raise SolverError(
+                    f"policy {method or type(decisions).__name__}: decide() returned {u} at "
+                    f"stage {k}; expected a finite power in W"
+                )
+            soc[k + 1], e[k + 1] = plant_step(
+                soc[k], e[k], u, 0.0, st.P_D[k], brake_cap[k], st.dt[k], *args, out, k
+            )
+        solve_time_s += float(decision_times.sum())
+        predicted = decisions.predicted_objective_J
+        info = dict(decisions.info)
+    else:
+        raise InvalidParameterError(
+            f"simulate() takes a Plan or a Policy, got {type(decisions).__name__}"
+        )
+    return Result(
+        problem=problem, method=method, options=dict(options or {}), table=out, soc=soc, e_sc=e,
+        solve_time_s=solve_time_s, predicted_objective_J=predicted, info=info,
+        decision_times_s=decision_times, reference_soc_delta=reference_soc_delta,
+    )  # fmt: skip

@@ -1,0 +1,42 @@
+"""solve(): run one registered method on a problem and judge it by the plant."""
+
+from __future__ import annotations
+
+import time
+
+from .methods import get_method
+from .problem import PowerSplitProblem
+from .result import Result
+from .simulate import simulate
+
+REFERENCE_METHOD = "battery_only_no_regen"
+
+
+def reference_soc_delta(problem: PowerSplitProblem) -> float:
+    """Battery SoC drop of the reference (battery only, no recuperation), cached per problem."""
+    if "reference_soc_delta" not in problem._cache:
+        spec = get_method(REFERENCE_METHOD)
+        res = simulate(problem, spec.build(problem), method=REFERENCE_METHOD)
+        problem._cache["reference_soc_delta"] = res.metrics["soc_batt_delta"]
+    return problem._cache["reference_soc_delta"]
+
+
+def solve(problem: PowerSplitProblem, method: str, **options) -> Result:
+    """Build ``method``'s Plan or Policy for ``problem`` with ``options`` and simulate it.
+
+    Unknown methods and options raise; the time the method spends (planning, and deciding in
+    closed loop) is solve_time_s; improvement_pct is against battery only without recuperation.
+    """
+    spec = get_method(method)
+    opts = spec.resolve_options(options)
+    t0 = time.perf_counter()
+    decisions = spec.build(problem, **opts)
+    t_build = time.perf_counter() - t0
+    result = simulate(
+        problem, decisions, method=method, options=opts, solve_time_s=t_build,
+        reference_soc_delta=reference_soc_delta(problem),
+    )  # fmt: skip
+    lb = getattr(decisions, "lower_bound_J", None)
+    if lb is not None:
+        result.set_lower_bound(lb)
+    return result

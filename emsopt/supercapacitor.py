@@ -1,0 +1,111 @@
+"""Supercapacitor bank: ideal capacitance plus ESR (seed fig. 2.8), voltage window, current limit."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from . import _validate as check
+from .errors import InvalidParameterError
+from .physics import sc_energy, sc_voltage
+
+
+@dataclass(frozen=True)
+class Supercapacitor:
+    """A bank of identical cells, cells_series x cells_parallel.
+
+    Bank capacitance C = n_p C_cell / n_s, ESR R = n_s R_cell / n_p, rated voltage n_s V_cell.
+    The SoC is energy-based, SoC_sc = E / E_max with E_max = C V_rated^2 / 2 (DESIGN section 4);
+    the window soc_min..soc_max is the energy window, i.e. a voltage window
+    V_rated sqrt(soc_min) .. V_rated sqrt(soc_max).
+
+    Args:
+        cells_series, cells_parallel: bank arrangement [-].
+        cell_capacitance_f: [F]; cell_esr_ohm: [Ohm]; cell_rated_voltage_v: [V].
+        max_current_a: bank current limit [A] (charge and discharge).
+        soc_min, soc_max: energy-based SoC window (fractions), soc_min > 0.
+    """
+
+    cells_series: int
+    cells_parallel: int
+    cell_capacitance_f: float
+    cell_esr_ohm: float
+    cell_rated_voltage_v: float
+    max_current_a: float
+    soc_min: float = 0.25
+    soc_max: float = 1.0
+    name: str = field(default="supercapacitor", compare=False)
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        for key in ("cells_series", "cells_parallel"):
+            value = getattr(self, key)
+            if int(value) != value or value < 1:
+                raise InvalidParameterError(
+                    f"supercapacitor {key}: got {value!r}, valid is an integer >= 1"
+                )
+            set_(self, key, int(value))
+        for key in ("cell_capacitance_f", "cell_esr_ohm", "cell_rated_voltage_v", "max_current_a"):
+            set_(self, key, check.positive(f"supercapacitor {key}", getattr(self, key)))
+        set_(self, "soc_min", check.fraction("supercapacitor soc_min", self.soc_min))
+        set_(self, "soc_max", check.fraction("supercapacitor soc_max", self.soc_max))
+        if self.soc_min <= 0:
+            raise InvalidParameterError(
+                "supercapacitor soc_min: got 0; valid is > 0 (the voltage must stay above zero)"
+            )
+        check.window("supercapacitor SoC window (soc_min, soc_max)", self.soc_min, self.soc_max)
+
+    @property
+    def capacitance_f(self) -> float:
+        """Bank capacitance [F]."""
+        return self.cells_parallel * self.cell_capacitance_f / self.cells_series
+
+    @property
+    def esr_ohm(self) -> float:
+        """Bank ESR [Ohm]."""
+        return self.cells_series * self.cell_esr_ohm / self.cells_parallel
+
+    @property
+    def rated_voltage_v(self) -> float:
+        """Bank rated voltage [V]."""
+        return self.cells_series * self.cell_rated_voltage_v
+
+    @property
+    def energy_max_j(self) -> float:
+        """E_max = C V_rated^2 / 2 [J] (SoC_sc = 1)."""
+        return sc_energy(self.rated_voltage_v, self.capacitance_f)
+
+    @property
+    def energy_min_j(self) -> float:
+        """Lowest allowed energy [J] (soc_min E_max)."""
+        return self.soc_min * self.energy_max_j
+
+    @property
+    def energy_upper_j(self) -> float:
+        """Highest allowed energy [J] (soc_max E_max)."""
+        return self.soc_max * self.energy_max_j
+
+    def voltage(self, energy_j):
+        """Internal voltage [V] at energy [J]."""
+        return sc_voltage(energy_j, self.capacitance_f)
+
+    def energy(self, soc):
+        """Energy [J] at energy-based SoC (fraction)."""
+        return soc * self.energy_max_j
+
+    def kernel_args(self):
+        """The arguments of physics.plant_step that describe this bank."""
+        return (
+            self.capacitance_f,
+            self.esr_ohm,
+            self.energy_min_j,
+            self.energy_upper_j,
+            self.max_current_a,
+        )
+
+    def with_window(self, soc_min: float, soc_max: float) -> "Supercapacitor":
+        """A copy with another SoC window."""
+        return replace(self, soc_min=soc_min, soc_max=soc_max)
+
+    def scaled(self, cells_parallel: int) -> "Supercapacitor":
+        """A copy with another number of parallel strings (for sizing studies)."""
+        return replace(self, cells_parallel=cells_parallel)

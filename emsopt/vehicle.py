@@ -1,0 +1,48 @@
+"""The vehicle body: longitudinal road load (seed eqs. 2.3 to 2.7 and 2.11; DESIGN section 3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _validate as check
+
+GRAVITY_M_S2 = 9.80665  # standard gravity (the seed rounds to 9.8)
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Mass, aerodynamics, rolling resistance, rotating inertia and tyre.
+
+    Road load at the wheel (DESIGN section 3; rolling resistance only while moving):
+    F = rho/2 A_f C_d v^2 + M g (mu_r cos theta + sin theta) + M (1 + delta) v dv/ds,
+    P_wheel = F v.
+    """
+
+    mass_kg: float
+    frontal_area_m2: float
+    drag_coefficient: float
+    rolling_coefficient: float
+    air_density_kg_m3: float
+    rotating_mass_factor: float
+    tyre_radius_m: float
+    name: str = field(default="vehicle", compare=False)
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        for key in ("mass_kg", "frontal_area_m2", "air_density_kg_m3", "tyre_radius_m"):
+            set_(self, key, check.positive(f"vehicle {key}", getattr(self, key)))
+        for key in ("drag_coefficient", "rolling_coefficient", "rotating_mass_factor"):
+            set_(self, key, check.positive(f"vehicle {key}", getattr(self, key), allow_zero=True))
+
+    def traction_force(self, v, a, theta, moving):
+        """Force at the wheels [N] for mean speed v [m/s], v dv/ds = a [m/s2], grade theta [rad];
+        rolling resistance where ``moving`` is true."""
+        v = np.asarray(v, float)
+        drag = 0.5 * self.air_density_kg_m3 * self.frontal_area_m2 * self.drag_coefficient * v**2
+        mg = self.mass_kg * GRAVITY_M_S2
+        rolling = np.where(moving, mg * self.rolling_coefficient * np.cos(theta), 0.0)
+        climbing = mg * np.sin(theta)
+        inertia = self.mass_kg * (1.0 + self.rotating_mass_factor) * np.asarray(a, float)
+        return drag + rolling + climbing + inertia
