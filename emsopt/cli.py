@@ -14,12 +14,12 @@ from pathlib import Path
 from .errors import EmsoptError, InvalidParameterError
 
 
-def _pairs(items, what):
+def _pairs(items, what, form="KEY=VALUE"):
     out = {}
     for item in items or []:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise InvalidParameterError(f"{what} '{item}': expected KEY=VALUE")
+            raise InvalidParameterError(f"{what} '{item}': expected {form}")
         out[key.strip()] = value.strip()
     return out
 
@@ -33,7 +33,7 @@ def _parse_value(raw: str):
 
 def _method_options(items, methods):
     per = {}
-    for key, raw in _pairs(items, "--option").items():
+    for key, raw in _pairs(items, "--option", "METHOD.KEY=VALUE").items():
         method, sep, name = key.partition(".")
         if not sep or not name:
             raise InvalidParameterError(f"--option '{key}={raw}': expected METHOD.KEY=VALUE")

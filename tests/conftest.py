@@ -1,0 +1,87 @@
+import numpy as np
+import pytest
+
+import emsopt
+from emsopt.battery import Battery
+from emsopt.converter import Converter
+from emsopt.gearbox import Gearbox
+from emsopt.motor import Motor
+from emsopt.powertrain import Powertrain
+from emsopt.supercapacitor import Supercapacitor
+from emsopt.vehicle import Vehicle
+
+
+def simple_powertrain(
+    *,
+    cd=0.5,
+    mu=0.01,
+    delta=0.05,
+    mass=2000.0,
+    voc=600.0,
+    r=0.1,
+    eta_cv=0.95,
+    aux=0.0,
+    sc_cells=100,
+    motor_eff=None,
+    peak_power=500e3,
+):
+    """A powertrain with SoC-independent battery, constant converter efficiency and a flat
+    motor map: quantities a hand calculation can follow."""
+    motor_kwargs = dict(
+        peak_torque_nm=2000.0,
+        peak_power_w=peak_power,
+        continuous_torque_nm=1000.0,
+        continuous_power_w=peak_power / 2,
+        max_speed_rad_s=1000.0,
+        peak_generating_power_w=peak_power,
+        regeneration_fraction=1.0,
+    )
+    if motor_eff is None:
+        motor = Motor(
+            map_torque_nm=[0.0, 2000.0],
+            map_speed_rad_s=[0.0, 1000.0],
+            map_efficiency=np.full((2, 2), 0.9),
+            **motor_kwargs,
+        )
+    else:
+        motor = motor_eff(**motor_kwargs)
+    return Powertrain(
+        vehicle=Vehicle(mass, 2.0, cd, mu, 1.2, delta, 0.3),
+        gearbox=Gearbox([1.0], 10.0, 1.0),
+        motor=motor,
+        battery=Battery(
+            cells_series=1,
+            cells_parallel=1,
+            cell_capacity_ah=50.0,
+            soc_breakpoints=[0.0, 1.0],
+            cell_ocv_v=[voc, voc],
+            cell_resistance_ohm=[r, r],
+            max_discharge_current_a=400.0,
+            max_charge_current_a=200.0,
+            soc_min=0.1,
+            soc_max=1.0,
+        ),
+        supercapacitor=Supercapacitor(sc_cells, 1, 3000.0, 0.3e-3, 2.7, 300.0, 0.25, 1.0),
+        converter=Converter(100e3, [0.0, 100e3], [eta_cv, eta_cv]),
+        auxiliary_power_w=aux,
+    )
+
+
+@pytest.fixture
+def simple():
+    return simple_powertrain()
+
+
+@pytest.fixture(scope="session")
+def bus():
+    return emsopt.load_parameter_set("bus").to_powertrain()
+
+
+@pytest.fixture(scope="session")
+def car():
+    return emsopt.load_parameter_set("car").to_powertrain()
+
+
+@pytest.fixture(scope="session")
+def sort2_problem():
+    return emsopt.load_scenario("bus-sort2").problem()

@@ -1,0 +1,123 @@
+"""Readers: CSV, GPX, bundled cycles, and the errors for bad input."""
+
+import numpy as np
+import pytest
+
+import emsopt
+from emsopt.errors import InvalidRouteError, UnknownNameError
+from emsopt.readers import geodesic_distance_m
+
+
+def test_vincenty_reference_distance():
+    # Vincenty (1975) / Geoscience Australia test: Flinders Peak -> Buninyong, 54972.271 m
+    lat1 = -(37 + 57 / 60 + 3.72030 / 3600)
+    lon1 = 144 + 25 / 60 + 29.52440 / 3600
+    lat2 = -(37 + 39 / 60 + 10.15610 / 3600)
+    lon2 = 143 + 55 / 60 + 35.38390 / 3600
+    assert geodesic_distance_m(lat1, lon1, lat2, lon2) == pytest.approx(54972.271, abs=1e-3)
+
+
+def test_csv_time_based_and_distance_based(tmp_path):
+    f = tmp_path / "c.csv"
+    f.write_text("time_s,speed_kmh,grade_pct\n0,0,0\n1,3.6,1\n2,7.2,1\n3,7.2,1\n4,0,0\n")
+    r = emsopt.read_csv(f)
+    assert r.length_m == pytest.approx(0.5 + 1.5 + 2.0 + 1.0)
+    g = tmp_path / "d.csv"
+    g.write_text("distance_m,speed_mps,elevation_m,dwell_s\n0,0,0,5\n100,10,1,0\n200,0,2,30\n")
+    r = emsopt.read_csv(g)
+    assert r.dwell_time_s == 35.0
+    assert r.moving_time_s == pytest.approx(2 * 100 / 10 + 2 * 100 / 10)
+    assert r.z_m[-1] == 2.0
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("time_s,speed_mps\n0,1\n1,nan\n", "not finite|finite number"),
+        ("time_s,speed_mps\n0,1\n1,-2\n", "negative speed"),
+        ("time_s,speed_mps\n0,1\n0,2\n", "time does not increase"),
+        ("time_s,speed_mps\n0,1\n", "at least 2"),
+        ("", "empty CSV"),
+        ("time_s,speed_mps\n0,1\n1,abc\n", "not a number"),
+        ("time_s,speed_mps\n0,1\n1\n", "fields"),
+        ("time,speed\n0,1\n1,1\n", "unknown column"),
+        ("distance_m,speed_mps\n0,1\n0,1\n", "distance does not increase"),
+        ("distance_m,speed_mps\n0,0\n10,0\n", "speed is 0 at both ends"),
+        ("distance_m,speed_mps,elevation_m\n0,1,0\n10,1,20\n", "elevation changes"),
+    ],
+)
+def test_bad_csv_raises_invalid_route(tmp_path, text, match):
+    f = tmp_path / "bad.csv"
+    f.write_text(text)
+    with pytest.raises(InvalidRouteError, match=match):
+        emsopt.read_csv(f)
+
+
+GPX_HEAD = '<?xml version="1.0"?><gpx version="1.1" creator="t" xmlns="http://www.topografix.com/GPX/1/1"><trk><trkseg>'
+GPX_TAIL = "</trkseg></trk></gpx>"
+
+
+def _gpx(points):
+    return GPX_HEAD + "".join(points) + GPX_TAIL
+
+
+def test_gpx_with_timestamps_stops_and_elevation(tmp_path):
+    pts = []
+    lat0, lon0 = 48.85, 2.35
+    t = 0
+    # 0.001 deg of latitude is about 111 m; move 10 points at ~11 m/s, stand 20 s, move again
+    lats = (
+        [lat0 + 0.0001 * i for i in range(10)]
+        + [lat0 + 0.0009] * 3
+        + [lat0 + 0.0009 + 0.0001 * i for i in range(1, 6)]
+    )
+    for i, lat in enumerate(lats):
+        pts.append(
+            f'<trkpt lat="{lat}" lon="{lon0}"><ele>{30 + 0.1 * i}</ele>'
+            f"<time>2024-01-01T00:{t // 60:02d}:{t % 60:02d}Z</time></trkpt>"
+        )
+        t += 1 if not (9 <= i < 11) else 10
+    f = tmp_path / "t.gpx"
+    f.write_text(_gpx(pts))
+    r = emsopt.read_gpx(f, smoothing_m=0)
+    assert r.stop_s_m.size == 1
+    assert r.dwell_time_s == pytest.approx(21.0)  # legs 9-10, 10-11 (10 s each), 11-12 (1 s)
+    dx = geodesic_distance_m(lats[0], lon0, lats[-1], lon0)
+    assert r.length_m == pytest.approx(dx, rel=1e-3)
+    assert r.lat_deg is not None
+
+
+def test_gpx_cruise_speed_and_missing_elevation(tmp_path):
+    pts = [f'<trkpt lat="{48.85 + 0.001 * i}" lon="2.35"><ele>{i}</ele></trkpt>' for i in range(5)]
+    f = tmp_path / "c.gpx"
+    f.write_text(_gpx(pts))
+    with pytest.raises(InvalidRouteError, match="cruise"):
+        emsopt.read_gpx(f)
+    r = emsopt.read_gpx(f, cruise_speed_kmh=36.0)
+    assert np.allclose(r.v_mps, 10.0)
+    assert r.moving_time_s == pytest.approx(r.length_m / 10.0)
+    g = tmp_path / "noele.gpx"
+    g.write_text(
+        _gpx(['<trkpt lat="48.85" lon="2.35"></trkpt>', '<trkpt lat="48.86" lon="2.35"></trkpt>'])
+    )
+    with pytest.raises(InvalidRouteError, match="no elevation"):
+        emsopt.read_gpx(g, cruise_speed_kmh=30)
+
+
+def test_malformed_gpx(tmp_path):
+    f = tmp_path / "m.gpx"
+    f.write_text("<gpx><trk><trkseg><trkpt lat=")
+    with pytest.raises(InvalidRouteError, match="malformed GPX"):
+        emsopt.read_gpx(f)
+
+
+def test_unknown_cycle_names_the_valid_ones():
+    with pytest.raises(UnknownNameError, match="udds"):
+        emsopt.load_cycle("nope")
+
+
+def test_one_point_and_empty_routes():
+    with pytest.raises(InvalidRouteError, match="at least 2"):
+        emsopt.from_cycle([0.0], [1.0])
+    with pytest.raises(InvalidRouteError, match="at least 2"):
+        emsopt.from_profile([], [])
