@@ -21,6 +21,17 @@ def positive(name: str, value, *, allow_zero: bool = False) -> float:
     return x
 
 
+def integer(name: str, value, *, minimum: int = 1) -> int:
+    """``value`` as an int >= minimum (a float with an integral value is accepted)."""
+    try:
+        ok = int(value) == value and value >= minimum
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise InvalidParameterError(f"{name}: got {value!r}, valid is an integer >= {minimum}")
+    return int(value)
+
+
 def fraction(name: str, value, *, low: float = 0.0, high: float = 1.0) -> float:
     """``value`` as a float in [low, high]."""
     try:

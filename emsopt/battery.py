@@ -42,12 +42,7 @@ class Battery:
     def __post_init__(self):
         set_ = object.__setattr__
         for key in ("cells_series", "cells_parallel"):
-            value = getattr(self, key)
-            if int(value) != value or value < 1:
-                raise InvalidParameterError(
-                    f"battery {key}: got {value!r}, valid is an integer >= 1"
-                )
-            set_(self, key, int(value))
+            set_(self, key, check.integer(f"battery {key}", getattr(self, key)))
         set_(
             self,
             "cell_capacity_ah",

@@ -92,8 +92,9 @@ MOTOR_MAP = {
 
 def bundled_parameter_sets() -> list[str]:
     """Names of the parameter sets shipped with emsopt."""
-    folder = resources.files("emsopt") / "data" / "parameters"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+    from .readers import bundled_names
+
+    return bundled_names("parameters", ".toml")
 
 
 @dataclass

@@ -23,6 +23,7 @@ import numpy as np
 
 from .errors import InvalidRouteError, UnknownNameError
 from .route import Route
+from .route import finite_array as _column
 
 CYCLE_ALIASES = {
     "vecto-urban": "vecto_urban_bus_13m",
@@ -32,10 +33,15 @@ CYCLE_ALIASES = {
 }
 
 
+def bundled_names(folder: str, suffix: str) -> list[str]:
+    """Names of the files with ``suffix`` in emsopt/data/<folder>, without the suffix."""
+    base = resources.files("emsopt") / "data" / folder
+    return sorted(p.name[: -len(suffix)] for p in base.iterdir() if p.name.endswith(suffix))
+
+
 def bundled_cycles() -> list[str]:
     """Names of the drive cycles shipped with emsopt (see emsopt/data/cycles/README.md)."""
-    folder = resources.files("emsopt") / "data" / "cycles"
-    return sorted(p.name[:-4] for p in folder.iterdir() if p.name.endswith(".csv"))
+    return bundled_names("cycles", ".csv")
 
 
 def load_cycle(name: str) -> Route:
@@ -82,15 +88,20 @@ def from_cycle(
     _check_speed(name, v)
     ds = 0.5 * (v[:-1] + v[1:]) * np.diff(t)
     s = np.concatenate([[0.0], np.cumsum(ds)])
+    z = _elevation(name, ds, grade, elevation_m)
+    return _collapse_standstill(s, v, z, np.diff(t), name=name, source=source)
+
+
+def _elevation(name, ds, grade, elevation_m):
+    """Elevation at the points [m]: given, or integrated from the grade (rise over run, the
+    mean of a segment's two ends, converted with atan); flat where neither is given."""
     if grade is not None and elevation_m is not None:
         raise InvalidRouteError(f"{name}: give either grade or elevation, not both")
     if elevation_m is not None:
-        z = _column("elevation_m", elevation_m)
-    else:
-        g = np.zeros_like(t) if grade is None else _column("grade", grade)
-        theta = np.arctan(0.5 * (g[:-1] + g[1:]))
-        z = np.concatenate([[0.0], np.cumsum(ds * np.sin(theta))])
-    return _collapse_standstill(s, v, z, np.diff(t), name=name, source=source)
+        return _column("elevation_m", elevation_m)
+    g = np.zeros(ds.size + 1) if grade is None else _column("grade", grade)
+    theta = np.arctan(0.5 * (g[:-1] + g[1:]))
+    return np.concatenate([[0.0], np.cumsum(ds * np.sin(theta))])
 
 
 def _collapse_standstill(s, v, z, dt, *, name, source) -> Route:
@@ -220,14 +231,7 @@ def from_profile(
     if s.size < 2:
         raise InvalidRouteError(f"{name}: {s.size} point(s); a route needs at least 2 points")
     _check_speed(name, v)
-    if grade is not None and elevation_m is not None:
-        raise InvalidRouteError(f"{name}: give either grade or elevation, not both")
-    if elevation_m is not None:
-        z = _column("elevation_m", elevation_m)
-    else:
-        g = np.zeros_like(s) if grade is None else _column("grade", grade)
-        theta = np.arctan(0.5 * (g[:-1] + g[1:]))
-        z = np.concatenate([[0.0], np.cumsum(np.diff(s) * np.sin(theta))])
+    z = _elevation(name, np.diff(s), grade, elevation_m)
     stops_s, stops_dwell = np.zeros(0), np.zeros(0)
     if dwell_s is not None:
         d = _column("dwell_s", dwell_s)
@@ -460,16 +464,6 @@ def geodesic_distance_m(lat1, lon1, lat2, lon2, *, iterations: int = 200):
         )
         dist = np.where(np.isfinite(dist), dist, hav)
     return dist
-
-
-def _column(name, value) -> np.ndarray:
-    a = np.asarray(value, dtype=float).ravel()
-    bad = np.flatnonzero(~np.isfinite(a))
-    if bad.size:
-        raise InvalidRouteError(
-            f"{name} at index {bad[0]} is {a[bad[0]]}; valid is a finite number"
-        )
-    return a
 
 
 def _check_speed(name, v):

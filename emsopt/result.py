@@ -144,6 +144,7 @@ class Result:
             "clipped_stages": int(t[:, COL["clipped"]].sum()),
             "vehicle_friction_brake_J": float((st.P_friction_wheel * dt).sum()),
             "demand_cut_J": float((st.P_cut * dt).sum()),
+            "motor_time_above_continuous_s": float(dt[st.over_continuous].sum()),
             "decision_time_max_s": None
             if self.decision_times_s is None
             else float(self.decision_times_s.max()),
@@ -202,6 +203,13 @@ class Result:
         if m["improvement_pct"] is not None:
             lines.append(
                 f"  improvement vs battery only without recuperation {m['improvement_pct']:.2f} %"
+            )
+        if m["demand_cut_J"] > 0:
+            st = self.problem.stages
+            cut = np.flatnonzero(st.P_cut > 0)
+            lines.append(
+                f"  demand cut (cap_demand): {m['demand_cut_J'] / 3.6e6:.4f} kWh at the wheels in "
+                f"{cut.size} stages, first at stage {cut[0]} ({st.s[cut[0]]:.0f} m)"
             )
         if m["first_violation_stage"] is not None:
             k = m["first_violation_stage"]

@@ -44,9 +44,9 @@ class Route:
 
     def __post_init__(self):
         set_ = object.__setattr__
-        s = _finite_array("distance", self.s_m)
-        v = _finite_array("speed", self.v_mps)
-        z = _finite_array("elevation", self.z_m)
+        s = finite_array("distance", self.s_m)
+        v = finite_array("speed", self.v_mps)
+        z = finite_array("elevation", self.z_m)
         if s.size < 2:
             raise InvalidRouteError(
                 f"route '{self.name}': {s.size} point(s); a route needs at least 2 points "
@@ -220,7 +220,8 @@ class Route:
         )
 
 
-def _finite_array(what: str, value) -> np.ndarray:
+def finite_array(what: str, value) -> np.ndarray:
+    """``value`` as a 1-D float array; a NaN or infinity raises, naming its index."""
     a = np.asarray(value, dtype=float).ravel()
     bad = np.flatnonzero(~np.isfinite(a))
     if bad.size:

@@ -53,8 +53,9 @@ SCHEMA = {
 
 def bundled_scenarios() -> list[str]:
     """Names of the scenarios shipped with emsopt."""
-    folder = resources.files("emsopt") / "data" / "scenarios"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+    from .readers import bundled_names
+
+    return bundled_names("scenarios", ".toml")
 
 
 @dataclass

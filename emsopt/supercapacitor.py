@@ -38,12 +38,7 @@ class Supercapacitor:
     def __post_init__(self):
         set_ = object.__setattr__
         for key in ("cells_series", "cells_parallel"):
-            value = getattr(self, key)
-            if int(value) != value or value < 1:
-                raise InvalidParameterError(
-                    f"supercapacitor {key}: got {value!r}, valid is an integer >= 1"
-                )
-            set_(self, key, int(value))
+            set_(self, key, check.integer(f"supercapacitor {key}", getattr(self, key)))
         for key in ("cell_capacitance_f", "cell_esr_ohm", "cell_rated_voltage_v", "max_current_a"):
             set_(self, key, check.positive(f"supercapacitor {key}", getattr(self, key)))
         set_(self, "soc_min", check.fraction("supercapacitor soc_min", self.soc_min))
