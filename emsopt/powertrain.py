@@ -92,6 +92,17 @@ class Powertrain:
             ok = speed_ok[drive] & (t_req <= t_max * (1 + 1e-12))
             p_avail = np.where(speed_ok[drive], t_max * np.where(np.isfinite(om), om, 0.0), 0.0)
             best_avail = p_avail.max(axis=1)
+            too_fast = ~speed_ok[drive].any(axis=1)
+            if too_fast.any():
+                k = int(np.flatnonzero(drive)[too_fast][0])
+                where = f" at {stage_offset[k]:.0f} m" if stage_offset is not None else ""
+                raise VehicleLimitError(
+                    f"the vehicle cannot follow the route: stage {k}{where} runs at "
+                    f"{v[k] * 3.6:.1f} km/h, where the motor would exceed its maximum speed "
+                    f"{mot.max_speed_rad_s:.0f} rad/s in every gear (top speed "
+                    f"{mot.max_speed_rad_s * veh.tyre_radius_m / ratios.min() * 3.6:.1f} km/h); "
+                    "cap_demand caps power, not speed: change the route or the gear ratios"
+                )
             short = ~ok.any(axis=1)
             if short.any():
                 idx = np.flatnonzero(drive)[short]

@@ -116,10 +116,15 @@ class PowerSplitProblem:
         """Upper bound [W] of what battery and SC together can deliver to the bus in any state:
         the battery's best over its window plus the converter's best over the SC window."""
         bat, sc, cv = self.battery, self.supercapacitor, self.powertrain.converter
-        soc = np.linspace(bat.soc_min, bat.soc_max, 201)
-        voc, r = bat.ocv(soc), bat.resistance(soc)
-        i = np.minimum(bat.max_discharge_current_a, voc / (2 * r))
-        p_batt = float(np.max(voc * i - r * i * i))
+        # Voc I - R I^2 grows with Voc and falls with R: the largest Voc and smallest R over
+        # the window (tables are linear between breakpoints) bound it from above
+        bp = bat.soc_breakpoints
+        soc = np.concatenate(
+            [[bat.soc_min, bat.soc_max], bp[(bp > bat.soc_min) & (bp < bat.soc_max)]]
+        )
+        voc, r = float(bat.ocv(soc).max()), float(bat.resistance(soc).min())
+        i = min(bat.max_discharge_current_a, voc / (2 * r))
+        p_batt = voc * i - r * i * i
         v = sc.voltage(sc.energy_upper_j)
         i_sc = min(sc.max_current_a, v / (2 * sc.esr_ohm))
         p_sc = v * i_sc - sc.esr_ohm * i_sc**2

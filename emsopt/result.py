@@ -43,10 +43,12 @@ class Result:
     lower_bound_J: float | None = None
 
     def __post_init__(self):
-        if not np.all(np.isfinite(self.table)) or not np.all(np.isfinite(self.soc)):
-            bad = int(np.flatnonzero(~np.all(np.isfinite(self.table), axis=1))[0])
+        finite = np.all(np.isfinite(self.table), axis=1)
+        finite &= np.isfinite(self.soc[1:]) & np.isfinite(self.e_sc[1:])
+        if not finite.all():
             from .errors import SolverError
 
+            bad = int(np.flatnonzero(~finite)[0])
             raise SolverError(f"plant produced a non-finite value at stage {bad} ({self.method})")
         self.metrics = self._metrics()
 

@@ -4,7 +4,9 @@ Two discretisations of one route:
 
 * position-based (``kind="position"``, fixed ds, default 20 m as in the seed thesis). Stage
   boundaries every ds metres (the last stage may be shorter), and at every point of zero speed
-  (a stage never spans a stop; near a stop stages are 0.75 ds to 1.25 ds long). The stage time is the segment's
+  (a stage never spans a stop; grid points closer than ds / 4 to a stop give way to it, so a
+  stage next to a stop is between ds / 4 and 1.25 ds long, shorter only between two stops
+  less than ds / 4 apart). The stage time is the segment's
   own travel time ("instant": dt = ds / mean speed of the segment, from the route's constant-
   acceleration model) or ds / the route's average moving speed ("average", seed tables 4.1 and
   4.2). A stop becomes a dwell stage (ds = 0, dt = dwell, P_D = auxiliary load) placed after the
@@ -143,7 +145,7 @@ def position_kinematics(route: Route, ds: float = 20.0, dt_mode: str = "instant"
     bounds[-1] = route.s_m[-1]
     # Cut the grid at every point of zero speed (stops): a stage never spans a stop, where
     # braking and pulling away would cancel in one stage; grid points closer than ds / 4 to a
-    # cut give way to it, so stages stay between 0.75 ds and 1.25 ds long there.
+    # cut give way to it, so stages next to a cut are between ds / 4 and 1.25 ds long.
     cuts = route.s_m[1:-1][route.v_mps[1:-1] == 0]
     if cuts.size:
         near = np.abs(bounds[1:-1, None] - cuts[None, :]).min(axis=1) < ds / 4

@@ -141,3 +141,11 @@ def test_vehicle_limit_names_the_stage_and_cap_demand_reports_the_cut():
     served = st.P_wheel - st.P_cut
     assert np.all(served <= 30e3 * (1 + 1e-9))
     assert st.energy_summary()["demand_cut_J"] == pytest.approx((st.P_cut * st.dt).sum())
+
+
+def test_too_fast_for_the_motor_in_every_gear_is_a_vehicle_limit(car):
+    t = np.arange(0, 31.0)
+    route = emsopt.from_cycle(t, np.minimum(5.0 * t, 45.0))  # 162 km/h, above the car's top speed
+    for cap in (False, True):
+        with pytest.raises(emsopt.VehicleLimitError, match="maximum speed"):
+            build_stages(route, car, kind="time", cap_demand=cap)
