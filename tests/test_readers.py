@@ -121,3 +121,16 @@ def test_one_point_and_empty_routes():
         emsopt.from_cycle([0.0], [1.0])
     with pytest.raises(InvalidRouteError, match="at least 2"):
         emsopt.from_profile([], [])
+
+
+def test_gpx_with_a_speed_per_point(tmp_path):
+    head = '<?xml version="1.0"?><gpx version="1.0" creator="t" xmlns="http://www.topografix.com/GPX/1/0"><trk><trkseg>'
+    pts = "".join(
+        f'<trkpt lat="{48.85 + 0.001 * i}" lon="2.35"><ele>{10 + i}</ele><speed>{8 + i}</speed></trkpt>'
+        for i in range(4)
+    )
+    f = tmp_path / "s.gpx"
+    f.write_text(head + pts + "</trkseg></trk></gpx>")
+    r = emsopt.read_gpx(f, smoothing_m=0)
+    assert np.allclose(r.v_mps, [8, 9, 10, 11])
+    assert r.z_m[-1] - r.z_m[0] == pytest.approx(3.0)
