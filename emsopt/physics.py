@@ -52,8 +52,10 @@ NCOL = len(COLUMNS)
 # ----------------------------------------------------------------------------------------------
 def source_current(p, v, r):
     """Current [A] of a Thevenin source (open-circuit voltage v [V], resistance r [Ohm]) that
-    delivers terminal power p [W]. Requires v^2 >= 4 r p (the caller checks)."""
-    return 2.0 * p / (v + (v * v - 4.0 * r * p) ** 0.5)
+    delivers terminal power p [W]. Callers keep v^2 >= 4 r p; a discriminant that rounding made
+    slightly negative counts as 0 ((d + |d|) / 2 is max(d, 0) in plain arithmetic)."""
+    d = v * v - 4.0 * r * p
+    return 2.0 * p / (v + (0.5 * (d + abs(d))) ** 0.5)
 
 
 def terminal_power(i, v, r):
@@ -75,12 +77,7 @@ _terminal_power = njit(cache=True)(terminal_power)
 _sc_voltage = njit(cache=True)(sc_voltage)
 
 
-@njit(cache=True)
-def _source_current(p, v, r):
-    disc = v * v - 4.0 * r * p
-    if disc < 0.0:  # only rounding can bring us here: callers keep p <= v^2 / (4 r)
-        disc = 0.0
-    return 2.0 * p / (v + disc**0.5)
+_source_current = njit(cache=True)(source_current)
 
 
 @njit(cache=True)

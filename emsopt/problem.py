@@ -8,6 +8,7 @@ import numpy as np
 
 from . import _validate as check
 from .errors import InfeasibleProblemError, InvalidParameterError
+from .physics import terminal_power
 from .powertrain import Powertrain
 from .route import Route
 from .stages import Stages
@@ -124,10 +125,10 @@ class PowerSplitProblem:
         )
         voc, r = float(bat.ocv(soc).max()), float(bat.resistance(soc).min())
         i = min(bat.max_discharge_current_a, voc / (2 * r))
-        p_batt = voc * i - r * i * i
+        p_batt = terminal_power(i, voc, r)
         v = sc.voltage(sc.energy_upper_j)
         i_sc = min(sc.max_current_a, v / (2 * sc.esr_ohm))
-        p_sc = v * i_sc - sc.esr_ohm * i_sc**2
+        p_sc = terminal_power(i_sc, v, sc.esr_ohm)
         return p_batt + min(cv.rated_power_w, cv.bus_power(p_sc))
 
     def _check_static_feasibility(self):

@@ -100,7 +100,3 @@ class Supercapacitor:
     def with_window(self, soc_min: float, soc_max: float) -> "Supercapacitor":
         """A copy with another SoC window."""
         return replace(self, soc_min=soc_min, soc_max=soc_max)
-
-    def scaled(self, cells_parallel: int) -> "Supercapacitor":
-        """A copy with another number of parallel strings (for sizing studies)."""
-        return replace(self, cells_parallel=cells_parallel)
