@@ -79,13 +79,9 @@ class Comparison:
     def plot(self):
         """Battery power, SC power and both SoCs per method, over distance (or time)."""
         import matplotlib.pyplot as plt
-        import numpy as np
 
         st = self.problem.stages
-        if st.kind == "position":
-            x, xlabel = np.concatenate([st.s, [st.s[-1] + st.ds[-1]]]) / 1000, "distance [km]"
-        else:
-            x, xlabel = np.concatenate([st.t, [st.t[-1] + st.dt[-1]]]), "time [s]"
+        x, xlabel = st.plot_axis()
         fig, ax = plt.subplots(4, 1, figsize=(11, 10), sharex=True)
         ax[0].step(x[:-1], st.P_D / 1e3, where="post", color="k", lw=0.7)
         ax[0].set_ylabel("demand P_D [kW]")

@@ -229,11 +229,7 @@ class Result:
         import matplotlib.pyplot as plt
 
         st = self.problem.stages
-        x = x or ("distance" if st.kind == "position" else "time")
-        if x == "distance":
-            xs, xlabel = np.concatenate([st.s, [st.s[-1] + st.ds[-1]]]) / 1000, "distance [km]"
-        else:
-            xs, xlabel = np.concatenate([st.t, [st.t[-1] + st.dt[-1]]]), "time [s]"
+        xs, xlabel = st.plot_axis(x)
         if axes is None:
             fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
         fig = axes[0].figure

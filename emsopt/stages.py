@@ -87,6 +87,14 @@ class Stages:
         """Stages that do not move."""
         return self.ds <= 0
 
+    def plot_axis(self, x: str | None = None):
+        """(stage boundaries, label) for plots: distance [km] (default for position-based
+        stages) or time [s] (x = "distance" or "time"); N + 1 values."""
+        x = x or ("distance" if self.kind == "position" else "time")
+        if x == "distance":
+            return np.concatenate([self.s, [self.s[-1] + self.ds[-1]]]) / 1000, "distance [km]"
+        return np.concatenate([self.t, [self.t[-1] + self.dt[-1]]]), "time [s]"
+
     def energy_summary(self) -> dict:
         """Route energies [J]: positive and negative wheel energy, DC-bus traction and regeneration,
         auxiliary, wheel friction braking, cut demand, time above the continuous rating [s]."""

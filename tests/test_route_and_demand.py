@@ -13,7 +13,6 @@ from emsopt.vehicle import GRAVITY_M_S2
 def test_flat_road_constant_speed_matches_drag_plus_rolling_by_hand(simple):
     v = 15.0
     route = emsopt.from_profile([0.0, 1000.0], [v, v])
-    veh = simple.vehicle
     by_hand = (0.5 * 1.2 * 2.0 * 0.5 * v**2 + 2000.0 * GRAVITY_M_S2 * 0.01) * v
     for kind in ("position", "time"):
         st = build_stages(route, simple, kind=kind)
@@ -21,7 +20,6 @@ def test_flat_road_constant_speed_matches_drag_plus_rolling_by_hand(simple):
         assert np.allclose(st.P_wheel[moving], by_hand, rtol=1e-9)
         # the motor map is flat at 0.9, the gearbox lossless: P_D = P_wheel / 0.9
         assert np.allclose(st.P_D[moving], by_hand / 0.9, rtol=1e-9)
-    assert veh.mass_kg == 2000.0
 
 
 def test_climb_potential_energy_equals_m_g_dh():
