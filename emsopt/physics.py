@@ -268,3 +268,72 @@ def run_plan(
             p_bp, eta, p_rated,
             out, k,
         )  # fmt: skip
+
+
+@njit(cache=True)
+def sc_internal_power_de(u, e, c, r_sc, p_bp, eta):
+    """d P_sc_int / d E [W/J] at a fixed bus-side request u [W] (the SC terminal power is then
+    fixed by the converter): with I = I_sc, V = sqrt(2E/C) and D = V - 2 R_sc I the root,
+    d(V I)/dV = -2 R_sc I^2 / D and dV/dE = 1 / (C V). The ECMS costate equation uses it;
+    tests check it against CasADi's derivative of :func:`sc_internal_power_sym`."""
+    v = _sc_voltage(e, c)
+    i = _source_current(converter_sc_power(u, p_bp, eta), v, r_sc)
+    d = v - 2.0 * r_sc * i
+    if d <= 0.0:
+        return -np.inf
+    return -2.0 * r_sc * i * i / (d * c * v)
+
+
+# ----------------------------------------------------------------------------------------------
+# Symbolic versions for CasADi (the NLP and the ECMS Hamiltonian). The Thevenin formulas above
+# are plain arithmetic and are used on CasADi symbols as they are; what numba evaluates with
+# np.interp and branches is written here once with CasADi's operations.
+# ----------------------------------------------------------------------------------------------
+def _softplus(y, w):
+    """max(y, 0) rounded over a width w (w log(1 + e^(y/w)), overflow-free); w = 0: exact."""
+    import casadi as ca
+
+    if w <= 0.0:
+        return ca.fmax(y, 0.0)
+    return ca.fmax(y, 0.0) + w * ca.log1p(ca.exp(-ca.fabs(y) / w))
+
+
+def interp_sym(x, bp, values, smooth: float = 0.0):
+    """np.interp(x, bp, values) as a CasADi expression (elementwise on vectors): a sum of
+    hinge terms at the breakpoints, held constant beyond both ends. With ``smooth`` > 0 each
+    hinge is rounded over that width in x (the NLP needs second derivatives); the rounding
+    raises the value by at most smooth ln 2 times the slope change at each breakpoint."""
+    bp = np.asarray(bp, dtype=float)
+    values = np.asarray(values, dtype=float)
+    slopes = np.diff(values) / np.diff(bp)
+    changes = np.concatenate([[slopes[0]], np.diff(slopes), [-slopes[-1]]])
+    out = values[0] + 0.0 * x
+    for p, ds in zip(bp, changes):
+        if ds != 0.0:
+            out = out + ds * _softplus(x - p, smooth)
+    return out
+
+
+def converter_sc_power_sym(p_cv, p_bp, eta):
+    """converter_sc_power as a CasADi expression (exact: a branch at 0, kinks at the
+    breakpoints)."""
+    import casadi as ca
+
+    e = interp_sym(ca.fabs(p_cv), p_bp, eta)
+    return ca.if_else(p_cv >= 0, p_cv / e, p_cv * e)
+
+
+def converter_sc_power_split_sym(p_dis, p_chg, p_bp, eta, smooth: float = 0.0):
+    """SC-side power [W] for a bus-side power written as P_cv = p_dis - p_chg with both >= 0:
+    p_dis / eta(p_dis) - p_chg eta(p_chg). Equal to converter_sc_power where one part is 0,
+    with no branch at P_cv = 0 (the map's corner); ``smooth`` [W] rounds the efficiency's
+    kinks (:func:`interp_sym`) so that the NLP has second derivatives."""
+    return p_dis / interp_sym(p_dis, p_bp, eta, smooth) - p_chg * interp_sym(
+        p_chg, p_bp, eta, smooth
+    )
+
+
+def sc_internal_power_sym(u, e, c, r_sc, p_bp, eta):
+    """sc_internal_power as a CasADi expression (the plant's chain: converter, then ESR)."""
+    v = sc_voltage(e, c)
+    return v * source_current(converter_sc_power_sym(u, p_bp, eta), v, r_sc)

@@ -76,5 +76,6 @@ def _load_builtin():
         ecms,
         moving_average,
         mpc,
+        nlp,
         power_filter,
     )

@@ -1,0 +1,297 @@
+"""``nlp``: the full-horizon direct NLP of the exact plant in CasADi + IPOPT
+(``formulations/nlp.md``).
+
+Decision variables per stage k: SC energy E_{k+1} and battery SoC s_{k+1} (states), SC current
+I_sc,k, battery current I_B,k, converter bus-side power P_cv,k and friction brake power
+P_brake,k. Equality constraints per stage are the plant of DESIGN section 4 written with the
+currents as variables (so the square roots of the plant's current formulas become quadratic
+equalities and the root's branch an inequality):
+
+    E_{k+1} = E_k - V_k I_sc,k dt_k,              V_k = sqrt(2 E_k / C)
+    s_{k+1} = s_k - I_B,k dt_k / Q
+    V_k I_sc,k - R_sc I_sc,k^2 = P_sc(P_cv,k)       (converter map)
+    Voc(s_k) I_B,k - R(s_k) I_B,k^2 = P_D,k - P_cv,k + P_brake,k
+    V_k - 2 R_sc I_sc,k >= 0,  Voc(s_k) - 2 R(s_k) I_B,k >= 0   (the physical root)
+
+with the windows, current limits, converter rating and brake capacity as bounds and the terminal
+SC condition as a bound on E_N. Objective: sum (Voc I_B + c_I I_B^2) dt. IPOPT needs second
+derivatives, so the converter map's kinks (at 0 W and at its breakpoints) and the SoC tables'
+kinks are rounded over a small width (``smoothing``); the plan found is then run in the exact
+plant by tracking its SC energy, and the plant's objective is the one reported.
+
+IPOPT starts from a plant trajectory (``warm_start``): a feasible point of the NLP up to the
+rounding. The program is not convex (the converter's efficiency rises steeply at light load,
+so its loss is concave there), so IPOPT finds a local optimum near its start: from the DP's
+trajectory (the default) it converges in a few dozen iterations and removes the DP's grid and
+nominal-SoC errors; from the convex plan, whose relaxed converter operates inside the hull of
+the light-load region, it needs hundreds of iterations on bus-vecto-urban and ends in a worse
+local optimum (numbers in formulations/nlp.md).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .._validate import integer, positive
+from ..errors import InvalidParameterError, SolverError
+from ..physics import converter_sc_power_split_sym, interp_sym, sc_voltage, terminal_power
+from . import register
+from .convex import EnergyTrackingPolicy
+
+WARM_STARTS = ("dp", "convex", "battery_only")
+ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def _warm_start(problem, method):
+    from ..solve import solve  # late: solve imports the registry
+
+    res = solve(problem, method)
+    if not res.feasible:
+        raise SolverError(
+            f"nlp: the warm start '{method}' is not a feasible plant trajectory ({res.status}); "
+            f"choose another warm_start ({', '.join(WARM_STARTS)})"
+        )
+    return res
+
+
+ROWS = ("I_sc", "I_B", "P_dis", "P_chg", "E", "soc")  # variables of a stage (E, soc: at its end)
+
+
+class Program:
+    """The NLP over all stages as a CasADi problem: one stage's constraints and cost as a
+    scalar CasADi Function, mapped over the stages (so the derivatives are built once per
+    stage, not over the whole route), solved by IPOPT."""
+
+    def __init__(self, problem, smoothing: float):
+        import casadi as ca
+
+        self.problem = problem
+        st = problem.stages
+        n = st.n
+        bat, sc = problem.battery, problem.supercapacitor
+        conv = problem.powertrain.converter
+        p_bp, eta, rated = conv.kernel_args()
+        self.n = n
+        # scales: every variable and constraint near 1
+        self.scale = {
+            "I_sc": sc.max_current_a,
+            "I_B": bat.max_discharge_current_a,
+            "P_dis": max(rated, float(np.max(np.abs(st.P_D)))),
+            "E": sc.energy_max_j,
+            "soc": 1.0,
+        }
+        self.scale["P_chg"] = self.scale["P_dis"]
+        s_p, s_e = self.scale["P_dis"], self.scale["E"]
+        s_isc, s_ib = self.scale["I_sc"], self.scale["I_B"]
+        # objective: per stage of the route on average, so that its gradient is near 1 (as the
+        # bound multipliers IPOPT starts from)
+        self.s_obj = float(np.sum(np.abs(st.P_D) * st.dt)) / n or 1.0
+        self.w_conv = smoothing * float(np.min(np.diff(p_bp)))
+        self.w_soc = smoothing * float(np.min(np.diff(bat.soc_breakpoints)))
+        # --- one stage ------------------------------------------------------------------------
+        z = ca.SX.sym("z", 2)  # (E, soc) at the stage start, scaled
+        w = ca.SX.sym("w", len(ROWS))  # this stage's variables, scaled
+        prm = ca.SX.sym("p", 2)  # (P_D [W], dt [s])
+        e_k, s_k = z[0] * s_e, z[1]
+        i_sc, i_b = w[0] * s_isc, w[1] * s_ib
+        p_dis, p_chg = w[2] * s_p, w[3] * s_p
+        e_next, s_next = w[4] * s_e, w[5]
+        p_d, dt = prm[0], prm[1]
+        v = sc_voltage(e_k, sc.capacitance_f)
+        r_sc = sc.esr_ohm
+        voc = interp_sym(s_k, bat.soc_breakpoints, bat.ocv_table_v, self.w_soc)
+        rb = interp_sym(s_k, bat.soc_breakpoints, bat.resistance_table_ohm, self.w_soc)
+        # the converter with its discharge and charge parts apart (P_cv = P_dis - P_chg, both
+        # >= 0): no branch at P_cv = 0, where the map has its corner; using both at once only
+        # adds loss, so the optimum does not
+        p_sc = converter_sc_power_split_sym(p_dis, p_chg, p_bp, eta, self.w_conv)
+        g = ca.vertcat(
+            (e_next - e_k + v * i_sc * dt) / s_e,
+            s_next - s_k + i_b * dt / bat.capacity_as,
+            (v * i_sc - r_sc * i_sc * i_sc - p_sc) / s_p,
+            # battery terminal power = demand - converter + brake, 0 <= brake <= capacity
+            (voc * i_b - rb * i_b * i_b - (p_d - p_dis + p_chg)) / s_p,
+            (v - 2.0 * r_sc * i_sc) / (2.0 * r_sc * s_isc),
+            (voc - 2.0 * rb * i_b) / (2.0 * float(bat.resistance_table_ohm.min()) * s_ib),
+        )
+        cost = (voc * i_b + problem.current_weight * i_b * i_b) * dt / self.s_obj
+        stage = ca.Function("stage", [z, w, prm], [g, cost])
+        # --- all stages -------------------------------------------------------------------------
+        W = ca.MX.sym("W", len(ROWS), n)
+        z0 = ca.DM([problem.e_sc_initial / s_e, problem.soc_batt_initial])
+        Z = ca.horzcat(z0, W[4:6, : n - 1]) if n > 1 else z0
+        G, C = stage.map(n)(Z, W, ca.DM(np.vstack([st.P_D, st.dt])))
+        self.solver_inputs = {"x": ca.vec(W), "f": ca.sum2(C), "g": ca.vec(G)}
+        # --- bounds (column-major: stage by stage) -------------------------------------------
+        e_term = problem.e_sc_terminal_min - 1e-9 * sc.energy_max_j
+        e_lo = np.full(n, sc.energy_min_j)
+        e_lo[-1] = max(e_lo[-1], min(e_term, sc.energy_upper_j))
+        lb = np.vstack([
+            np.full(n, -1.0),
+            np.full(n, -bat.max_charge_current_a / s_ib),
+            np.zeros(n),
+            np.zeros(n),
+            e_lo / s_e,
+            np.full(n, bat.soc_min),
+        ])  # fmt: skip
+        ub = np.vstack([
+            np.full(n, 1.0),
+            np.full(n, 1.0),
+            np.full(n, rated / s_p),
+            np.full(n, rated / s_p),
+            np.full(n, sc.energy_upper_j / s_e),
+            np.full(n, bat.soc_max),
+        ])  # fmt: skip
+        self.lbx, self.ubx = lb.T.ravel(), ub.T.ravel()
+        zero = np.zeros(n)
+        inf = np.full(n, np.inf)
+        self.lbg = np.zeros(6 * n)
+        self.ubg = np.vstack([zero, zero, zero, st.brake_cap / s_p, inf, inf]).T.ravel()
+
+    def start_from(self, res) -> np.ndarray:
+        """The scaled variable vector of a plant trajectory (a Result), clipped into bounds."""
+        p_cv = res["P_cv"]
+        cols = {
+            "I_sc": res["I_sc"],
+            "I_B": res["I_B"],
+            "P_dis": np.maximum(p_cv, 0.0),
+            "P_chg": np.maximum(-p_cv, 0.0),
+            "E": res.e_sc[1:],
+            "soc": res.soc[1:],
+        }
+        x0 = np.vstack([cols[r] / self.scale[r] for r in ROWS]).T.ravel()
+        return np.clip(x0, self.lbx, self.ubx)
+
+    def unpack(self, x) -> dict:
+        w = np.asarray(x, dtype=float).reshape(self.n, len(ROWS))
+        out = {r: w[:, i] * self.scale[r] for i, r in enumerate(ROWS)}
+        return {
+            "E": np.concatenate([[self.problem.e_sc_initial], out["E"]]),
+            "soc": np.concatenate([[self.problem.soc_batt_initial], out["soc"]]),
+            "I_sc": out["I_sc"],
+            "I_B": out["I_B"],
+            "P_cv": out["P_dis"] - out["P_chg"],
+        }
+
+    def solve(self, x0, settings: dict):
+        import casadi as ca
+
+        opts = {"ipopt": dict(settings), "print_time": False}
+        try:
+            solver = ca.nlpsol("emsopt_nlp", "ipopt", self.solver_inputs, opts)
+        except RuntimeError as exc:  # an option IPOPT does not know, or a bad value
+            reason = str(exc).splitlines()[-1].split(": ", 1)[-1]
+            raise InvalidParameterError(f"nlp: IPOPT refused an option ({reason})") from None
+        t0 = time.perf_counter()
+        sol = solver(x0=x0, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+        wall = time.perf_counter() - t0
+        stats = solver.stats()
+        return sol, stats, wall
+
+
+def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt):
+    if warm_start not in WARM_STARTS:
+        raise InvalidParameterError(
+            f"nlp: warm_start={warm_start!r}; valid: {', '.join(WARM_STARTS)}"
+        )
+    max_iter = integer("nlp: max_iter", max_iter, minimum=1)
+    tol = positive("nlp: tol", tol)
+    smoothing = positive("nlp: smoothing", smoothing)
+    if smoothing > 0.5:
+        raise InvalidParameterError(f"nlp: smoothing={smoothing!r}; valid is 0 < smoothing <= 0.5")
+    if not isinstance(ipopt, dict):
+        raise InvalidParameterError(f"nlp: ipopt must be a dict of IPOPT options, got {ipopt!r}")
+    t0 = time.perf_counter()
+    start = _warm_start(problem, warm_start)
+    t_warm = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    prog = Program(problem, smoothing)
+    t_build = time.perf_counter() - t1
+    x0 = prog.start_from(start)
+    base = {
+        "print_level": 0,
+        "sb": "yes",
+        "max_iter": max_iter,
+        "tol": tol,
+        "acceptable_tol": 1e3 * tol,
+        # the start is a plant trajectory: move it only a little into the interior
+        "bound_push": 1e-4,
+        "bound_frac": 1e-4,
+        "mu_init": 1e-4,
+        "mu_strategy": "adaptive",
+    }
+    attempts = [
+        ("adaptive barrier", {**base, **ipopt}),
+        ("monotone barrier", {**base, "mu_strategy": "monotone", **ipopt}),
+    ]
+    tried = []
+    for label, settings in attempts:
+        sol, stats, wall = prog.solve(x0, settings)
+        status = stats.get("return_status", "unknown")
+        tried.append(f"{label}: {status} after {stats.get('iter_count', '?')} iterations")
+        if status in ACCEPTED:
+            break
+    else:
+        raise SolverError(
+            f"nlp: IPOPT did not converge on '{problem.name}' ({'; '.join(tried)}); try "
+            "another warm_start, a larger max_iter or a larger smoothing"
+        )
+    z = prog.unpack(sol["x"])
+    predicted = float(sol["f"]) * prog.s_obj
+    if not np.all(np.isfinite(z["E"])):
+        raise SolverError(f"nlp: IPOPT returned non-finite values ({status})")
+    policy = EnergyTrackingPolicy(
+        z["E"], problem.e_sc_terminal_min + 1e-9 * problem.supercapacitor.energy_max_j
+    )
+    policy.predicted_objective_J = predicted
+    policy.info = {
+        "ipopt_status": status,
+        "iterations": int(stats.get("iter_count", -1)),
+        "attempts": tried,
+        "ipopt_s": wall,
+        "build_s": t_build,
+        "warm_start": warm_start,
+        "warm_start_s": t_warm,
+        "warm_start_objective_J": start.objective_J,
+        "variables": int(prog.lbx.size),
+        "constraints": int(prog.lbg.size),
+        "P_cv_plan_W": z["P_cv"],
+        "soc_plan": z["soc"],
+        "battery_balance_residual_W": _residual(problem, z),
+    }
+    return policy
+
+
+def _residual(problem, z) -> float:
+    """Largest violation [W] of the battery's power balance (0 <= brake <= capacity) at the
+    solution with the exact tables: what the SoC tables' rounding leaves."""
+    bat = problem.battery
+    st = problem.stages
+    voc = bat.ocv(z["soc"][:-1])
+    rb = bat.resistance(z["soc"][:-1])
+    p_b = terminal_power(z["I_B"], voc, rb)
+    brake = p_b - (st.P_D - z["P_cv"])
+    return float(max(np.max(-brake), np.max(brake - st.brake_cap), 0.0))
+
+
+register(
+    "nlp",
+    build,
+    knows="route",
+    description="full-horizon direct NLP of the exact plant (CasADi + IPOPT), warm-started "
+    "from a plant trajectory (the DP's by default)",
+    options={
+        "warm_start": ("dp", "method whose plant run starts IPOPT: dp, convex, battery_only"),
+        "max_iter": (500, "IPOPT iterations at most per attempt"),
+        "tol": (1e-9, "IPOPT's tolerance (the objective is scaled to the route's |P_D| dt)"),
+        "smoothing": (
+            0.1,
+            "width over which the kinks of the converter's efficiency map and of the SoC tables "
+            "are rounded, as a fraction of each table's shortest segment",
+        ),
+        "ipopt": ({}, "further IPOPT options, e.g. {'print_level': 5}"),
+    },
+    formulation="nlp.md",
+)
