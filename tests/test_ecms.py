@@ -1,8 +1,11 @@
 """ECMS by shooting: the terminal condition holds in simulation, the factor is the smallest
 that meets it, the convex dual is the first guess, and failures raise SolverError."""
 
+import numpy as np
 import pytest
 from conftest import unreachable_full_sc_problem
+from hypothesis import given, settings
+from hypothesis import strategies as hs
 
 import emsopt
 from emsopt.errors import InvalidParameterError, SolverError
@@ -46,3 +49,62 @@ def test_an_unreachable_target_raises_solver_error():
 def test_bad_ecms_options(lap, options, match):
     with pytest.raises(InvalidParameterError, match=match):
         emsopt.solve(lap, "ecms", **options)
+
+
+def test_arcs_option_and_costate_reset_on_the_window(lap):
+    none = emsopt.solve(lap, "ecms", costate="dynamic", arcs="none")
+    reset = emsopt.solve(lap, "ecms", costate="dynamic", arcs="reset")
+    assert none.status == reset.status == "ok" and reset.info["arcs"] == "reset"
+    # the SC starts full: without the restart the costate drifts down all route long and
+    # the shooting has to start it higher, which costs energy early on
+    assert reset.objective_J <= none.objective_J
+    assert reset.info["s0"] <= none.info["s0"]
+    with pytest.raises(InvalidParameterError, match="arcs"):
+        emsopt.solve(lap, "ecms", arcs="jump")
+
+
+# --- the Hamiltonian, from CasADi ------------------------------------------------------------
+@pytest.fixture(scope="module")
+def bus():
+    return emsopt.load_scenario("bus-vecto-urban").problem()
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    soc=hs.floats(0.15, 1.0),
+    frac=hs.floats(0.26, 1.0),
+    p_d=hs.floats(-1.5e5, 2.2e5),
+    s=hs.floats(0.5, 2.0),
+    dt=hs.floats(0.5, 5.0),
+)
+def test_compiled_hamiltonian_and_costate_derivative_match_casadi(bus, soc, frac, p_d, s, dt):
+    from emsopt.methods.aecms import (
+        feasible_interval,
+        hamiltonian,
+        hamiltonian_function,
+        minimise_hamiltonian,
+    )
+    from emsopt.physics import sc_internal_power_de
+
+    if "H" not in _cache:
+        _cache["H"] = hamiltonian_function(bus)
+    fn = _cache["H"]
+    plant = bus.kernel_args()
+    c, r_sc, p_bp, eta = plant[8], plant[9], plant[13], plant[14]
+    e = frac * bus.supercapacitor.energy_max_j
+    cap = 0.5 * max(-p_d, 0.0)
+    a, b, voc, rb, pb_lo = feasible_interval(p_d, cap, soc, e, dt, plant)
+    u = minimise_hamiltonian(a, b, s, p_d, cap, e, voc, rb, pb_lo, 0.0, c, r_sc, p_bp, eta)
+    h, dh_du, dh_de = (float(x) for x in fn(u, e, soc, s, p_d, pb_lo))
+    ref = hamiltonian(u, s, p_d, cap, e, voc, rb, pb_lo, 0.0, c, r_sc, p_bp, eta)
+    assert h == pytest.approx(ref, rel=1e-12, abs=1e-6)
+    assert dh_de == pytest.approx(s * sc_internal_power_de(u, e, c, r_sc, p_bp, eta), rel=1e-9)
+    # first-order optimality of the minimiser where H is smooth around it
+    kinks = np.concatenate([p_bp, -p_bp])
+    h_scale = 1e-3 * (b - a) + 1.0
+    if a + h_scale < u < b - h_scale and np.min(np.abs(kinks - u)) > h_scale:
+        if abs(p_d - u - max(p_d - u, pb_lo)) == 0 and abs(p_d - u - pb_lo) > h_scale:
+            assert abs(dh_du) < 1e-4
+
+
+_cache = {}

@@ -37,6 +37,7 @@ from ._heuristic import KernelPolicy, sc_target_energy
 
 GRID = 48  # bracketing points (plus the converter's breakpoints)
 GOLDEN = 0.6180339887498949
+GOLDEN_STEPS = 28  # the refined bracket (two grid steps) shrinks 0.618^28 = 1.4e-6 times
 
 
 @njit(cache=True)
@@ -46,6 +47,34 @@ def hamiltonian(u, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, e
     p_b = max(p_d - u, pb_lo)  # the brakes take what the battery cannot
     ib = _source_current(p_b, voc, rb)
     return voc * ib + c_i * ib * ib + lam * sc_internal_power(u, e, c, r_sc, p_bp, eta)
+
+
+def hamiltonian_function(problem):
+    """The stage Hamiltonian as a CasADi Function built from the component models (physics'
+    formulas on CasADi symbols, the exact converter map and SoC tables):
+
+        H(u, E, soc, s, P_D, P_B_min) -> (H [W], dH/du [-], dH/dE [W/J])
+
+    with the brakes taking what the battery cannot (P_B = max(P_D - u, P_B_min)). The compiled
+    :func:`hamiltonian` the stage rules run is checked against it in the tests, and so is the
+    costate equation's derivative (physics.sc_internal_power_de = (dH/dE) / s at fixed u)."""
+    import casadi as ca
+
+    from ..physics import interp_sym, sc_internal_power_sym, source_current
+
+    bat, sc = problem.battery, problem.supercapacitor
+    p_bp, eta, _ = problem.powertrain.converter.kernel_args()
+    u, e, soc, s, p_d, pb_lo = (ca.SX.sym(n) for n in ("u", "E", "soc", "s", "P_D", "P_B_min"))
+    voc = interp_sym(soc, bat.soc_breakpoints, bat.ocv_table_v)
+    rb = interp_sym(soc, bat.soc_breakpoints, bat.resistance_table_ohm)
+    ib = source_current(ca.fmax(p_d - u, pb_lo), voc, rb)
+    h = voc * ib + problem.current_weight * ib * ib
+    h = h + s * sc_internal_power_sym(u, e, sc.capacitance_f, sc.esr_ohm, p_bp, eta)
+    args = [u, e, soc, s, p_d, pb_lo]
+    return ca.Function(
+        "hamiltonian", args, [h, ca.jacobian(h, u), ca.jacobian(h, e)],
+        ["u", "E", "soc", "s", "P_D", "P_B_min"], ["H", "dH_du", "dH_dE"],
+    )  # fmt: skip
 
 
 @njit(cache=True)
@@ -76,20 +105,22 @@ def minimise_hamiltonian(a, b, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r
         return a
     best_u = a
     best_h = hamiltonian(a, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
-    n_pts = GRID + 2 * p_bp.size + 1
-    pts = np.empty(n_pts)
-    for i in range(GRID):
-        pts[i] = min(a + (b - a) * (i + 1) / GRID, b)
-    for i in range(p_bp.size):
-        pts[GRID + 2 * i] = min(max(p_bp[i], a), b)
-        pts[GRID + 2 * i + 1] = min(max(-p_bp[i], a), b)
-    pts[n_pts - 1] = min(max(0.0, a), b)
-    pts.sort()
-    for i in range(n_pts):
-        h = hamiltonian(pts[i], lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
+    # the grid, then the kinks (the converter's breakpoints on both sides and u = 0): only
+    # the best point matters, so no list is built or sorted
+    for i in range(GRID + 2 * p_bp.size + 1):
+        if i < GRID:
+            u = min(a + (b - a) * (i + 1) / GRID, b)
+        elif i < GRID + 2 * p_bp.size:
+            j = i - GRID
+            u = p_bp[j // 2] if j % 2 == 0 else -p_bp[j // 2]
+            if u <= a or u >= b:
+                continue
+        else:
+            u = min(max(0.0, a), b)
+        h = hamiltonian(u, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
         if h < best_h:
             best_h = h
-            best_u = pts[i]
+            best_u = u
     # refine in the bracket around the best point
     step = (b - a) / GRID
     lo = max(a, best_u - step)
@@ -98,7 +129,7 @@ def minimise_hamiltonian(a, b, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r
     x2 = lo + GOLDEN * (hi - lo)
     h1 = hamiltonian(x1, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
     h2 = hamiltonian(x2, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
-    for _ in range(40):
+    for _ in range(GOLDEN_STEPS):
         if h1 <= h2:
             hi, x2, h2 = x2, x1, h1
             x1 = hi - GOLDEN * (hi - lo)

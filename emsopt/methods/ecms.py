@@ -19,37 +19,41 @@ from numba import njit
 
 from .._validate import integer
 from ..errors import InvalidParameterError, SolverError
-from ..physics import COL, NCOL, plant_step, sc_internal_power
+from ..physics import COL, NCOL, plant_step, sc_internal_power, sc_internal_power_de
 from . import register
 from ._heuristic import KernelPolicy
 from .aecms import feasible_interval, minimise_hamiltonian
 
 SHORTFALL = COL["shortfall"]
+ARCS = ("reset", "none")
 
 
 @njit(cache=True)
-def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, c_i, plant):
-    c, r_sc, p_bp, eta = plant[8], plant[9], plant[13], plant[14]
+def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant):
+    c, r_sc, e_min, e_max = plant[8:12]
+    p_bp, eta = plant[13], plant[14]
     a, b, voc, rb, pb_lo = feasible_interval(p_d[k], cap[k], soc, e, dt[k], plant)
     s = s_state[0]
     u = minimise_hamiltonian(a, b, s, p_d[k], cap[k], e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
-    if dynamic:  # ds/dt = s dP_int/dE at the chosen request (central difference in E)
-        de = 1e-6 * e
-        d_pint = (sc_internal_power(u, e + de, c, r_sc, p_bp, eta)
-                  - sc_internal_power(u, e - de, c, r_sc, p_bp, eta)) / (2.0 * de)  # fmt: skip
-        s_state[0] = s + dt[k] * s * d_pint
+    if dynamic:  # PMP's costate equation, ds/dt = s dP_int/dE at the chosen request
+        s_state[0] = s + dt[k] * s * sc_internal_power_de(u, e, c, r_sc, p_bp, eta)
+        if reset:  # a state-constraint arc: the SC reaches its window, the costate restarts
+            e_next = e - sc_internal_power(u, e, c, r_sc, p_bp, eta) * dt[k]
+            tol = 1e-9 * e_max
+            if e_next >= e_max - tol or e_next <= e_min + tol:
+                s_state[0] = s_state[1]
     return u
 
 
 @njit(cache=True)
-def shot(s0, dynamic, soc0, e0, p_d, cap, dt, c_i, plant, out):
+def shot(s0, dynamic, reset, soc0, e0, p_d, cap, dt, c_i, plant, out):
     """One closed-loop run of the stage rule in the plant (physics.plant_step), compiled:
     returns (final SC energy [J], total shortfall [W]); ``out`` receives the plant's rows."""
-    s_state = np.array([s0])
+    s_state = np.array([s0, s0])
     soc, e = soc0, e0
     short = 0.0
     for k in range(p_d.size):
-        u = _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, c_i, plant)
+        u = _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant)
         soc, e = plant_step(soc, e, u, 0.0, p_d[k], cap[k], dt[k], *plant, out, k)
         short += out[k, SHORTFALL]
     return e, short
@@ -58,15 +62,15 @@ def shot(s0, dynamic, soc0, e0, p_d, cap, dt, c_i, plant, out):
 class ECMSPolicy(KernelPolicy):
     """ECMS with a given initial equivalence factor (see the module doc)."""
 
-    def __init__(self, s0: float, dynamic: bool):
+    def __init__(self, s0: float, dynamic: bool, reset_on_arcs: bool = True):
         super().__init__()
-        self.s0, self.dynamic = float(s0), bool(dynamic)
+        self.s0, self.dynamic, self.reset_on_arcs = float(s0), bool(dynamic), bool(reset_on_arcs)
 
     def reset(self, problem) -> None:
         st = problem.stages
-        self._s = np.array([self.s0])
+        self._s = np.array([self.s0, self.s0])
         self._kernel = _decide
-        self._args = (st.P_D, st.brake_cap, st.dt, self._s, self.dynamic,
+        self._args = (st.P_D, st.brake_cap, st.dt, self._s, self.dynamic, self.reset_on_arcs,
                       problem.current_weight, problem.kernel_args())  # fmt: skip
         self.warm_up(problem)
         self._s[0] = self.s0  # the warm-up call must not move the costate
@@ -79,11 +83,14 @@ def dual_guess(problem) -> float | None:
     return problem._cache.get("convex_sc_dual")
 
 
-def build(problem, *, s0, costate, max_shots, tolerance):
+def build(problem, *, s0, costate, arcs, max_shots, tolerance):
     if costate not in ("constant", "dynamic"):
         raise InvalidParameterError(
             f"ecms: costate={costate!r}; valid: 'constant' or 'dynamic' (PMP's costate equation)"
         )
+    if arcs not in ARCS:
+        raise InvalidParameterError(f"ecms: arcs={arcs!r}; valid: {', '.join(ARCS)}")
+    reset = arcs == "reset"
     shots = integer("ecms: max_shots", max_shots, minimum=4)
     dynamic = costate == "dynamic"
     guess = dual_guess(problem) if s0 is None else float(s0)
@@ -95,59 +102,80 @@ def build(problem, *, s0, costate, max_shots, tolerance):
     out = np.empty((st.n, NCOL))
     tol = 1e-6 * problem.supercapacitor.energy_max_j
 
-    def run(s):  # the status of one shot: "ok", "terminal_violated" or "infeasible"
-        e_end, short = shot(s, dynamic, problem.soc_batt_initial, problem.e_sc_initial, st.P_D,
-                            st.brake_cap, st.dt, problem.current_weight, plant, out)  # fmt: skip
-        status = (
-            "infeasible"
-            if short > 0
-            else ("ok" if e_end >= problem.e_sc_terminal_min - tol else "terminal_violated")
-        )
+    e_req = problem.e_sc_terminal_min - tol
+    e_span = problem.supercapacitor.energy_upper_j - problem.supercapacitor.energy_min_j
+
+    def run(s):
+        """One shot: (meets the terminal condition, final energy above the requirement [J]
+        or NaN when the battery could not cover the demand)."""
+        e_end, short = shot(s, dynamic, reset, problem.soc_batt_initial, problem.e_sc_initial,
+                            st.P_D, st.brake_cap, st.dt, problem.current_weight, plant,
+                            out)  # fmt: skip
+        status = "infeasible" if short > 0 else ("ok" if e_end >= e_req else "terminal_violated")
         tried.append((s, status))
-        return status
+        return status == "ok", (e_end - e_req if short <= 0 else np.nan), status
 
-    def ok(status):
-        return status == "ok"
-
-    # bracket: lo fails the terminal condition (SC energy too cheap), hi meets it
-    lo, hi = guess, guess
-    r_hi = run(hi)
-    if ok(r_hi):
-        found_fail = False
+    # bracket: lo misses the terminal condition (SC energy too cheap), hi meets it; the step
+    # from the first guess grows (2 %, 4 %, 8 %, ...), so a good guess gives a narrow bracket
+    ok, f, status = run(guess)
+    lo = hi = guess
+    f_lo = f_hi = f
+    grow = 0.02
+    if ok:
         for _ in range(shots):
-            cand = lo / 1.1
-            if ok(run(cand)):
-                hi = lo = cand
+            cand = hi / (1.0 + grow)
+            grow *= 2.0
+            c_ok, c_f, status = run(cand)
+            if c_ok:
+                hi, f_hi = cand, c_f
             else:
-                lo, found_fail = cand, True
+                lo, f_lo = cand, c_f
                 break
-        if not found_fail:
+        else:
             lo = None  # even a very cheap SC meets the target: keep the cheapest tried
     else:
         for _ in range(shots):
-            lo, hi = hi, hi * 1.1
-            r_hi = run(hi)
-            if ok(r_hi):
+            lo, f_lo = hi, f_hi
+            hi = hi * (1.0 + grow)
+            grow *= 2.0
+            ok, f_hi, status = run(hi)
+            if ok:
                 break
         else:
             raise SolverError(
                 f"ecms: no initial factor in {guess:.4g}..{hi:.4g} meets the terminal condition "
-                f"'{problem.terminal_sc}' ({len(tried)} shots, last status {r_hi}); the "
+                f"'{problem.terminal_sc}' ({len(tried)} shots, last status {status}); the "
                 "problem may need a preview the Hamiltonian rule cannot give"
             )
-    # bisection to the smallest factor that meets the condition
+    # shrink to the smallest factor that meets the condition: regula falsi on the final
+    # energy (Illinois: a side that stays is halved in weight) while the final energy above
+    # the requirement is informative, bisection where it saturates (an SC that ends full),
+    # where a run was infeasible or where the map jumps; only a meeting run becomes hi
     if lo is not None:
+        side = 0
         for _ in range(shots):
             if hi - lo <= tolerance * hi:
                 break
-            mid = 0.5 * (lo + hi)
-            if ok(run(mid)):
-                hi = mid
+            width = hi - lo
+            if np.isfinite(f_lo) and f_hi > 1e-3 * e_span:
+                mid = hi - f_hi * width / (f_hi - f_lo)
+                mid = min(max(mid, lo + 0.1 * width), hi - 0.1 * width)
             else:
-                lo = mid
-    policy = ECMSPolicy(hi, dynamic)
-    policy.info = {"s0": hi, "costate": costate, "first_guess": guess, "guess_from": source,
-                   "shots": len(tried)}  # fmt: skip
+                mid = lo + 0.5 * width
+            m_ok, f_mid, _ = run(mid)
+            if m_ok:
+                hi, f_hi = mid, f_mid
+                if side == 1:
+                    f_lo *= 0.5
+                side = 1
+            else:
+                lo, f_lo = mid, f_mid
+                if side == -1:
+                    f_hi *= 0.5
+                side = -1
+    policy = ECMSPolicy(hi, dynamic, reset)
+    policy.info = {"s0": hi, "costate": costate, "arcs": arcs, "first_guess": guess,
+                   "guess_from": source, "shots": len(tried)}  # fmt: skip
     return policy
 
 
@@ -164,7 +192,12 @@ register(
             "relaxation was solved for this problem, else 1.0)",
         ),
         "costate": ("constant", "'constant' or 'dynamic' (ds/dt = s dP_int/dE)"),
-        "max_shots": (40, "closed-loop runs at most per phase (bracket, bisection)"),
+        "arcs": (
+            "reset",
+            "dynamic costate on a state-constraint arc (the SC reaching its window): "
+            "'reset' to s0, or 'none'",
+        ),
+        "max_shots": (40, "closed-loop runs at most per phase (bracket, then shrinking)"),
         "tolerance": (1e-3, "relative width of the final bracket of s0"),
     },
     formulation="ecms.md",
