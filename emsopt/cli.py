@@ -106,6 +106,10 @@ def cmd_compare(args):
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
     names = methods or method_names()
     per = _method_options(args.option, names)
+    if args.report:
+        if args.sweep:
+            raise InvalidParameterError("--report: one report per comparison; not with --sweep")
+        _check_report_path(args.report)
     if args.sweep:
         if len(args.sweep) > 1:
             raise InvalidParameterError("--sweep: give one KEY=V1,V2,... (a key swept twice?)")
@@ -114,8 +118,9 @@ def cmd_compare(args):
         comp = compare_sweep(scenario, key, values, names, **per)
         print(comp.comparisons[0].problem.describe())
     else:
-        comp = compare(scenario.problem(), names, **per)
-        print(comp.problem.describe())
+        problem = scenario.problem()
+        print(problem.describe())
+        comp = compare(problem, names, progress=_progress, **per)
     print(comp.format_thesis() if args.layout == "thesis" else comp.format_table())
     written = []
     if args.out:
@@ -134,9 +139,25 @@ def cmd_compare(args):
     if args.json:
         comp.to_json(args.json)
         written.append(Path(args.json))
+    if args.report:
+        written.append(Path(comp.report(args.report)))
     if written:
         print("wrote " + ", ".join(str(w) for w in written))
     return 0
+
+
+def _check_report_path(path):
+    p = Path(path)
+    if p.suffix.lower() not in (".html", ".htm"):
+        raise InvalidParameterError(f"--report: '{path}' should end in .html")
+    if not p.parent.exists():
+        raise InvalidParameterError(f"--report: folder '{p.parent}' does not exist")
+
+
+def _progress(i, n, name, result):
+    """One line per finished method on stderr (a comparison of every method takes a while)."""
+    print(f"  [{i}/{n}] {name:<24} {result.status:<18} {result.solve_time_s:8.2f} s",
+          file=sys.stderr, flush=True)  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -181,6 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     pc.add_argument("--methods", help="comma-separated method names (default: all)")
     pc.add_argument("--out", help="folder for comparison.csv, comparison.json, comparison.png")
     pc.add_argument("--json", help="write the JSON list of results here")
+    pc.add_argument("--report", metavar="FILE.html",
+                    help="write a self-contained HTML report (scenario, table, figures)")  # fmt: skip
     pc.add_argument("--sweep", action="append", metavar="KEY=V1,V2,...",
                     help="run the comparison for each value of a scenario key or a METHOD.OPTION, "
                     "e.g. --sweep soc_batt_initial=1.0,0.8,0.6,0.4,0.3")  # fmt: skip

@@ -65,6 +65,23 @@ def format_thesis_table(df, title: str) -> str:
     return "\n".join(lines)
 
 
+def method_class(method: str, options: dict | None = None) -> str:
+    """What a method knows, for tables and figures: "causal", "look-ahead p=N" (N stages; the
+    method's horizon option) or "full route"."""
+    try:
+        knows = get_method(method).knows
+    except Exception:  # a result of a method registered elsewhere and gone: say nothing
+        return ""
+    if knows == "causal":
+        return "causal"
+    if knows == "route":
+        return "full route"
+    opts = options or {}
+    horizons = [v for k, v in opts.items() if k == "horizon" or k.endswith("_horizon")]
+    horizons = [v for v in horizons if isinstance(v, int | float) and v is not None]
+    return f"look-ahead p={max(horizons):g}" if horizons else "look-ahead"
+
+
 @dataclass
 class Comparison:
     """Results of several methods on one problem."""
@@ -87,6 +104,7 @@ class Comparison:
         for r in self.results:
             row = r.to_dict()
             row["knows"] = get_method(r.method).knows if r.method in method_names() else ""
+            row["class"] = method_class(r.method, r.options)
             rows.append(row)
         df = pd.DataFrame(rows)
         return df.set_index("method")
@@ -106,12 +124,12 @@ class Comparison:
     def format_table(self) -> str:
         """The table for a terminal (energies in kWh, SoC in %)."""
         head = (
-            f"{'method':<24}{'status':<19}{'objective':>11}{'SoC_B end':>10}{'dSoC_B':>8}"
+            f"{'method':<24}{'knows':<18}{'status':<19}{'objective':>11}{'SoC_B end':>10}{'dSoC_B':>8}"
             f"{'C mean':>8}{'C max':>8}{'SoC_SC end':>11}{'improv.':>9}{'brakes':>8}"
             f"{'gap':>8}{'time':>9}"
         )
         units = (
-            f"{'':<24}{'':<19}{'[kWh]':>11}{'[%]':>10}{'[%]':>8}{'[1/h]':>8}{'[1/h]':>8}"
+            f"{'':<24}{'':<18}{'':<19}{'[kWh]':>11}{'[%]':>10}{'[%]':>8}{'[1/h]':>8}{'[1/h]':>8}"
             f"{'[%]':>11}{'[%]':>9}{'[kWh]':>8}{'[%]':>8}{'[s]':>9}"
         )
         lines = [f"scenario {self.problem.name}", head, units]
@@ -122,7 +140,8 @@ class Comparison:
                 return "-" if v is None else format(v, fmt)
 
             lines.append(
-                f"{r.method:<24}{m['status']:<19}{m['objective_J'] / 3.6e6:>11.4f}"
+                f"{r.method:<24}{method_class(r.method, r.options):<18}{m['status']:<19}"
+                f"{m['objective_J'] / 3.6e6:>11.4f}"
                 f"{m['soc_batt_final'] * 100:>10.3f}{m['soc_batt_delta'] * 100:>8.3f}"
                 f"{m['c_rate_mean']:>8.3f}{m['c_rate_max']:>8.3f}{m['soc_sc_final'] * 100:>11.2f}"
                 f"{opt(m['improvement_pct'], '.2f'):>9}{m['friction_brake_J'] / 3.6e6:>8.3f}"
@@ -137,6 +156,19 @@ class Comparison:
     def format_thesis(self) -> str:
         """:meth:`thesis_table` for a terminal."""
         return format_thesis_table(self.thesis_table(), f"scenario {self.problem.name}")
+
+    def figures(self) -> dict:
+        """The comparison's figures by key (emsopt.figures.FIGURES): demand and elevation,
+        power per method, SoC per method, losses per method, gap against computing time."""
+        from .figures import comparison_figures
+
+        return comparison_figures(self)
+
+    def report(self, path) -> str:
+        """Write the self-contained HTML report (emsopt.report) to ``path``; returns it."""
+        from .report import write_report
+
+        return write_report(self, path)
 
     def plot(self):
         """Battery power, SC power and both SoCs per method, over distance (or time)."""
@@ -171,15 +203,20 @@ def _check_options(names, per_method_options):
             raise InvalidParameterError(f"options given for method '{key}', which is not compared")
 
 
-def compare(problem: PowerSplitProblem, methods=None, *, bound: bool = True,
+def compare(problem: PowerSplitProblem, methods=None, *, bound: bool = True, progress=None,
             **per_method_options) -> Comparison:  # fmt: skip
     """Run ``methods`` (default: every registered method) on ``problem``;
     ``per_method_options`` maps a method name to its options dict. With ``bound`` (default),
     the convex relaxation's certified lower bound fills gap_pct of every result (the bound of
-    a compared ``convex`` run, else one solve of it, cached per problem)."""
+    a compared ``convex`` run, else one solve of it, cached per problem). ``progress``, if
+    given, is called as progress(i, n, method, result) after each method."""
     names = list(methods) if methods else method_names()
     _check_options(names, per_method_options)
-    results = [solve(problem, name, **per_method_options.get(name, {})) for name in names]
+    results = []
+    for i, name in enumerate(names, 1):
+        results.append(solve(problem, name, **per_method_options.get(name, {})))
+        if progress is not None:
+            progress(i, len(names), name, results[-1])
     if bound:
         fill_gaps(problem, results)
     return Comparison(problem, results)

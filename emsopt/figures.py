@@ -1,0 +1,178 @@
+"""The figures of a comparison (and of its scenario), as matplotlib Figures.
+
+Every function takes a :class:`~emsopt.Comparison` (or a problem) and returns a new Figure; the
+HTML report (:mod:`emsopt.report`) and ``Comparison.figures()`` use them. Units are in the axis
+labels; the x axis is distance for position-based stages, time otherwise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: (key, title) of the comparison figures, in the order of the report
+FIGURES = (
+    ("demand", "Demand at the DC bus and elevation"),
+    ("power", "Battery and SC (converter) power per method"),
+    ("soc", "Battery and SC state of charge per method"),
+    ("losses", "Where the energy goes: losses per method"),
+    ("tradeoff", "Gap to the bound against computing time"),
+)
+
+LOSSES = (
+    ("battery_loss_J", "battery R I^2"),
+    ("sc_loss_J", "SC ESR"),
+    ("converter_loss_J", "DC/DC converter"),
+    ("friction_brake_J", "friction brakes"),
+)
+
+
+def _plt():
+    import matplotlib.pyplot as plt  # late: importing emsopt does not load matplotlib
+
+    return plt
+
+
+def demand_figure(problem):
+    """Demand P_D at the bus over the route, with the elevation profile on a second axis."""
+    plt = _plt()
+    st = problem.stages
+    x, xlabel = st.plot_axis()
+    fig, ax = plt.subplots(figsize=(11, 3.6))
+    ax.step(x[:-1], st.P_D / 1e3, where="post", color="k", lw=0.7, label="demand P_D")
+    ax.axhline(0.0, color="0.6", lw=0.5)
+    ax.set_ylabel("demand P_D [kW]")
+    ax.set_xlabel(xlabel)
+    route = problem.route
+    if route is not None and st.kind == "position":
+        ax2 = ax.twinx()
+        xr = (route.s_m - route.s_m[0]) / 1000.0  # km, as plot_axis
+        ax2.fill_between(xr, route.z_m, route.z_m.min(), color="tab:green", alpha=0.15, lw=0)
+        ax2.plot(xr, route.z_m, color="tab:green", lw=0.8)
+        ax2.set_ylabel("elevation [m]", color="tab:green")
+    e = st.energy_summary()
+    ax.set_title(
+        f"{problem.name}: {st.n} stages, {st.ds.sum() / 1000:.2f} km, "
+        f"+{e['bus_positive_J'] / 3.6e6:.2f} / {e['bus_negative_J'] / 3.6e6:.2f} kWh at the bus"
+    )
+    fig.tight_layout()
+    return fig
+
+
+def _per_method_panels(comp, top, bottom, labels, step):
+    """Two stacked panels over the route, one line per method: top(r) and bottom(r) give the
+    values (stage values drawn as steps when ``step``, state values at the stage boundaries
+    otherwise)."""
+    plt = _plt()
+    x, xlabel = comp.problem.stages.plot_axis()
+    fig, ax = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    for r in comp.results:
+        for axis, values in ((ax[0], top(r)), (ax[1], bottom(r))):
+            if step:
+                axis.step(x[:-1], values, where="post", lw=0.7, label=r.method)
+            else:
+                axis.plot(x, values, lw=0.9, label=r.method)
+    ax[0].set_ylabel(labels[0])
+    ax[1].set_ylabel(labels[1])
+    ax[1].set_xlabel(xlabel)
+    ax[0].legend(loc="upper right", fontsize=7, ncol=3)
+    fig.tight_layout()
+    return fig, ax
+
+
+def power_figure(comp):
+    """Battery terminal power P_B and converter (SC) power P_cv per method."""
+    fig, _ = _per_method_panels(
+        comp, lambda r: r["P_B"] / 1e3, lambda r: r["P_cv"] / 1e3,
+        ("battery P_B [kW]", "converter P_cv [kW]\n(> 0: SC discharges)"), step=True,
+    )  # fmt: skip
+    return fig
+
+
+def soc_figure(comp):
+    """Battery SoC and SC energy-based SoC per method, with the SC window."""
+    p = comp.problem
+    e_max = p.supercapacitor.energy_max_j
+    fig, ax = _per_method_panels(
+        comp, lambda r: r.soc * 100, lambda r: r.e_sc / e_max * 100,
+        ("battery SoC [%]", "SC SoC [%]"), step=False,
+    )  # fmt: skip
+    for edge in p.soc_sc_window:
+        ax[1].axhline(edge * 100, color="0.5", ls="--", lw=0.7)
+    return fig
+
+
+def losses_figure(comp):
+    """Stacked bars per method: battery, SC, converter losses and friction braking [kWh]."""
+    plt = _plt()
+    names = [r.method for r in comp.results]
+    fig, ax = plt.subplots(figsize=(11, 4.2))
+    bottom = np.zeros(len(names))
+    for key, label in LOSSES:
+        vals = np.array([r.metrics[key] / 3.6e6 for r in comp.results])
+        ax.bar(names, vals, bottom=bottom, label=label)
+        bottom += vals
+    ax.set_ylabel("energy [kWh]")
+    ax.tick_params(axis="x", labelrotation=35, labelsize=8)
+    ax.legend(fontsize=8)
+    ax.set_title("losses and friction braking over the route")
+    fig.tight_layout()
+    return fig
+
+
+def tradeoff_figure(comp):
+    """Every method as a point: gap to the certified bound [%] against computing time [s]."""
+    plt = _plt()
+    from .comparison import method_class
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    markers = {"causal": "o", "look-ahead": "s", "full route": "^"}
+    for r in comp.results:
+        gap = r.gap_pct
+        if gap is None or not r.feasible:
+            continue
+        kind = method_class(r.method, r.options).split(" p=")[0]
+        t = max(r.metrics["solve_time_s"], 1e-4)
+        ax.scatter([t], [max(gap, 1e-4)], marker=markers.get(kind, "x"), s=40)
+        ax.annotate(r.method, (t, max(gap, 1e-4)), fontsize=7, xytext=(4, 3),
+                    textcoords="offset points")  # fmt: skip
+    for kind, m in markers.items():
+        ax.scatter([], [], marker=m, color="0.3", label=kind)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("computing time [s] (planning and all decisions)")
+    ax.set_ylabel("gap to the lower bound [%]")
+    ax.legend(fontsize=8, title="what the method knows", title_fontsize=8)
+    ax.grid(True, which="both", lw=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def track_figure(route):
+    """The route's track drawn from latitude and longitude (GPX routes); None without."""
+    if route is None or route.lat_deg is None or route.lon_deg is None:
+        return None
+    plt = _plt()
+    lat, lon = np.asarray(route.lat_deg), np.asarray(route.lon_deg)
+    fig, ax = plt.subplots(figsize=(5, 5))
+    sc = ax.scatter(lon, lat, c=route.z_m, s=4, cmap="viridis")
+    ax.plot(lon, lat, color="0.4", lw=0.5)
+    ax.plot(lon[:1], lat[:1], "go", label="start")
+    ax.plot(lon[-1:], lat[-1:], "rs", label="end")
+    ax.set_aspect(1.0 / np.cos(np.radians(np.mean(lat))))
+    ax.set_xlabel("longitude [deg]")
+    ax.set_ylabel("latitude [deg]")
+    fig.colorbar(sc, ax=ax, label="elevation [m]")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def comparison_figures(comp) -> dict:
+    """The comparison figures by key (see :data:`FIGURES`)."""
+    return {
+        "demand": demand_figure(comp.problem),
+        "power": power_figure(comp),
+        "soc": soc_figure(comp),
+        "losses": losses_figure(comp),
+        "tradeoff": tradeoff_figure(comp),
+    }
