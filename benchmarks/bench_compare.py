@@ -25,8 +25,10 @@ def main():
             print(out.stderr)
             sys.exit(1)
         print(out.stderr.rstrip())  # the progress lines: per-method computing time
-        print(f"whole command (import, every method, bound, table, report): {wall:.1f} s; "
-              f"report {report.stat().st_size / 1e3:.0f} kB")
+        print(
+            f"whole command (import, every method, bound, table, report): {wall:.1f} s; "
+            f"report {report.stat().st_size / 1e3:.0f} kB"
+        )
 
 
 if __name__ == "__main__":

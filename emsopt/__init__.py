@@ -30,6 +30,7 @@ from .simulate import simulate
 from .solve import solve
 from .stages import Stages, build_stages
 from .supercapacitor import Supercapacitor
+from .sweep import sweep
 from .vehicle import Vehicle
 
 __version__ = "0.1.0"
@@ -41,5 +42,6 @@ __all__ = [
     "ParameterSet", "bundled_parameter_sets", "load_parameter_set", "Plan", "PlantState",
     "Policy", "Powertrain", "PowerSplitProblem", "bundled_cycles", "from_cycle", "from_profile",
     "load_cycle", "read_csv", "read_gpx", "Result", "Route", "Scenario", "bundled_scenarios",
-    "load_scenario", "simulate", "solve", "Stages", "build_stages", "Supercapacitor", "Vehicle",
+    "load_scenario", "simulate", "solve", "Stages", "build_stages", "Supercapacitor", "sweep",
+    "Vehicle",
 ]  # fmt: skip

@@ -146,6 +146,32 @@ def cmd_compare(args):
     return 0
 
 
+def cmd_sweep(args):
+    from .sweep import sweep
+
+    scenarios = [x.strip() for x in args.scenarios.split(",") if x.strip()]
+    methods = [x.strip() for x in args.methods.split(",") if x.strip()]
+    params = {}
+    for key, raw in _pairs(args.param, "--param", "KEY=V1,V2,...").items():
+        params[key] = [_parse_value(v.strip()) for v in raw.split(",") if v.strip()]
+    per = _method_options(args.option, methods)
+    df = sweep(scenarios, methods, params, out=args.out, method_options=per,
+               scheduler=args.scheduler, workers=args.workers,
+               threads_per_worker=args.threads, bound=not args.no_bound,
+               retry_failed=args.retry_failed)  # fmt: skip
+    cols = ["scenario", "method", *params, "status", "objective_J", "gap_pct", "solve_time_s"]
+    show = df[[c for c in cols if c in df.columns]].copy()
+    if "objective_J" in show:
+        show["objective_J"] = show["objective_J"] / 3.6e6
+        show = show.rename(columns={"objective_J": "objective_kWh"})
+    print(show.to_string(index=False, max_rows=80, float_format=lambda v: f"{v:.4g}"))
+    failed = int((df["error"] != "").sum())
+    print(f"{len(df)} cells in {args.out}, {failed} failed" + (
+        " (their errors are in the 'error' column; --retry-failed runs them again)"
+        if failed else ""))  # fmt: skip
+    return 0
+
+
 def _check_report_path(path):
     p = Path(path)
     if p.suffix.lower() not in (".html", ".htm"):
@@ -211,6 +237,27 @@ def build_parser() -> argparse.ArgumentParser:
                     help="table: one row per method; thesis: the rows of thesis tables 3.3 to 3.5 "
                     "per method, one column per swept value")  # fmt: skip
     pc.set_defaults(func=cmd_compare)
+
+    pw = sub.add_parser("sweep", help="run a grid of scenarios x methods x parameters on Dask")
+    pw.add_argument("--scenarios", default="bus-vecto-urban",
+                    help="comma-separated scenario names or .toml paths")  # fmt: skip
+    pw.add_argument("--methods", required=True, help="comma-separated method names")
+    pw.add_argument("--param", action="append", metavar="KEY=V1,V2,...",
+                    help="a swept scenario key (e.g. sc_cells_parallel=1,2,3) or METHOD.OPTION "
+                    "(e.g. mpc.horizon=10,30,100); repeat for a grid")  # fmt: skip
+    pw.add_argument("--option", action="append", metavar="METHOD.KEY=VALUE",
+                    help="a method option held fixed in every cell")  # fmt: skip
+    pw.add_argument("--out", required=True, metavar="FILE.csv",
+                    help="the table, one row per cell, appended as cells finish; a rerun skips "
+                    "the cells already in it")  # fmt: skip
+    pw.add_argument("--workers", type=int, default=2, help="local cluster processes (default 2)")
+    pw.add_argument("--threads", type=int, default=1, help="numba threads per cell (default 1)")
+    pw.add_argument("--scheduler", metavar="ADDRESS",
+                    help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")  # fmt: skip
+    pw.add_argument("--retry-failed", action="store_true", help="run failed cells again")
+    pw.add_argument("--no-bound", action="store_true",
+                    help="skip the convex bound (no gap_pct)")  # fmt: skip
+    pw.set_defaults(func=cmd_sweep)
     return parser
 
 

@@ -119,14 +119,15 @@ class ParameterSet:
         """All keys as 'section.Name [unit]'."""
         return [f"{s}.{k}" for s, d in self.values.items() for k in d]
 
-    def copy_with(self, updates: dict) -> "ParameterSet":
-        """A copy with some values replaced; keys 'section.Name [unit]' (or a unique 'Name [unit]')."""
+    def copy_with(self, updates: dict, source: str = "override") -> "ParameterSet":
+        """A copy with some values replaced; keys 'section.Name [unit]' (or a unique 'Name [unit]');
+        ``source`` is recorded as the new values' source."""
         values = {s: dict(d) for s, d in self.values.items()}
         sources = {s: dict(d) for s, d in self.sources.items()}
         for key, value in updates.items():
             section, name = self._resolve(key)
             values[section][name] = value
-            sources[section][name] = "override"
+            sources[section][name] = source
         return ParameterSet(self.name, values, sources, self.description, self.path,
                             {**self.overrides, **updates})  # fmt: skip
 
@@ -147,6 +148,32 @@ class ParameterSet:
         raise InvalidParameterError(
             f"unknown parameter '{key}' in set '{self.name}'; valid keys are: {', '.join(self.keys())}"
         )
+
+    def to_toml(self, path, *, name: str | None = None, description: str | None = None) -> str:
+        """Write this set as a parameter file (the format :func:`load_parameter_set` reads, a
+        source beside every value); returns the path."""
+
+        def value(v):
+            if isinstance(v, bool):
+                return "true" if v else "false"
+            if isinstance(v, int | float):
+                return repr(float(v)) if isinstance(v, float) else str(v)
+            if isinstance(v, list | tuple) or hasattr(v, "tolist"):
+                return "[" + ", ".join(value(x) for x in list(v)) + "]"
+            return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+        def text(t):
+            return str(t).replace("\\", "\\\\").replace('"', '\\"')
+
+        lines = [f'name = "{text(name or self.name)}"',
+                 f'description = "{text(description or self.description)}"']  # fmt: skip
+        for section, table in self.values.items():
+            lines += ["", f"[{section}]"]
+            for key, v in table.items():
+                src = text(self.sources.get(section, {}).get(key, "unknown"))
+                lines.append(f'"{key}" = {{ value = {value(v)}, source = "{src}" }}')
+        Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+        return str(path)
 
     def to_powertrain(self) -> Powertrain:
         """Build the components of this set."""

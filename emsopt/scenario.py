@@ -40,6 +40,10 @@ SCHEMA = {
         "dt_mode": (str, "position-based stage time: instant or average"),
         "cap_demand": (bool, "cap traction beyond the motor's peak instead of an error"),
     },
+    "components": {
+        "sc_cells_parallel": (int, "parallel strings of the SC bank (default: the vehicle's)"),
+        "battery_cells_parallel": (int, "parallel strings of the battery (default: the vehicle's)"),
+    },
     "problem": {
         "soc_batt_initial": (float, "battery SoC at the start (fraction)"),
         "soc_sc_initial": (float, "SC energy-based SoC at the start (fraction)"),
@@ -95,7 +99,13 @@ class Scenario:
         vpath = Path(vehicle)
         if vpath.suffix == ".toml" and not vpath.is_absolute() and self.base_dir is not None:
             vehicle = str(self.base_dir / vpath)
-        powertrain = load_parameter_set(vehicle).to_powertrain()
+        params = load_parameter_set(vehicle)
+        comp = self.data.get("components", {})
+        keys = {"sc_cells_parallel": "supercapacitor.Cells in parallel [-]",
+                "battery_cells_parallel": "battery.Cells in parallel [-]"}  # fmt: skip
+        if comp:
+            params = params.copy_with({keys[k]: v for k, v in comp.items()})
+        powertrain = params.to_powertrain()
         route = self.route()
         disc = self.data.get("discretisation", {})
         stages = build_stages(

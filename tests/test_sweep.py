@@ -1,0 +1,89 @@
+"""Sweeps on Dask: the grid, a failed cell recorded while the sweep goes on, and a run killed
+midway and resumed without losing or repeating a cell."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+
+import emsopt
+from emsopt.errors import InvalidParameterError
+from emsopt.sweep import Cell, grid_cells, run_cell
+
+
+def test_grid_cells_and_their_errors():
+    cells = grid_cells(["bus-sort2", "car-udds"], ["aecms", "mpc"],
+                       {"soc_batt_initial": [0.9, 0.7], "mpc.horizon": [10, 20, 30]})  # fmt: skip
+    # per scenario and initial SoC: aecms once, mpc once per horizon
+    assert len(cells) == 2 * 2 * (1 + 3)
+    assert len({c.cell_id for c in cells}) == len(cells)
+    assert {c.parameters().get("mpc.horizon") for c in cells if c.method == "mpc"} == {10, 20, 30}
+    with pytest.raises(InvalidParameterError, match="unknown scenario key"):
+        grid_cells(["bus-sort2"], ["aecms"], {"soc_initial": [0.9]})
+    with pytest.raises(InvalidParameterError, match="not swept"):
+        grid_cells(["bus-sort2"], ["aecms"], {"mpc.horizon": [10]})
+    with pytest.raises(InvalidParameterError, match="unknown option"):
+        grid_cells(["bus-sort2"], ["mpc"], {"mpc.horizn": [10]})
+    with pytest.raises(InvalidParameterError, match="no values"):
+        grid_cells(["bus-sort2"], ["aecms"], {"soc_batt_initial": []})
+
+
+def test_a_failing_cell_records_its_error():
+    row = run_cell(Cell("bus-sort2", "aecms", (("soc_batt_initial", 0.05),), ()), bound=False)
+    assert row["status"] == "error" and "soc_batt_initial" in row["error"]
+    ok = run_cell(Cell("bus-sort2", "aecms", (("route.laps", 1),), ()))
+    assert ok["error"] == "" and ok["status"] == "ok" and ok["gap_pct"] >= 0
+
+
+def _rows(path):
+    if not path.exists():
+        return 0
+    return max(0, sum(1 for line in path.read_text().splitlines() if line) - 1)
+
+
+def test_sweep_killed_midway_resumes_on_two_workers(tmp_path):
+    out = tmp_path / "sweep.csv"
+    args = ["--scenarios", "bus-sort2", "--methods", "mpc,aecms",
+            "--param", "route.laps=1,2", "--param", "mpc.horizon=10,15,20,25,30",
+            "--param", "soc_batt_initial=0.9,0.5", "--out", str(out), "--workers", "2"]  # fmt: skip
+    total = 2 * 2 * (5 + 1)
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.Popen([sys.executable, "-m", "emsopt.cli", "sweep", *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)  # fmt: skip
+    t0 = time.time()
+    while _rows(out) < 4 and proc.poll() is None and time.time() - t0 < 300:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the client and its local cluster's workers
+    proc.wait()
+    first = pd.read_csv(out, dtype={"error": str})
+    assert 4 <= len(first) < total, "the sweep was not stopped midway"
+    # resume: the finished cells are skipped, the rest run, nothing twice
+    df = emsopt.sweep(["bus-sort2"], ["mpc", "aecms"],
+                      {"route.laps": [1, 2], "mpc.horizon": [10, 15, 20, 25, 30],
+                       "soc_batt_initial": [0.9, 0.5]},
+                      out=out, workers=2, progress=False)  # fmt: skip
+    raw = pd.read_csv(out, dtype={"error": str})
+    assert len(raw) == total and raw["cell_id"].is_unique
+    assert len(df) == total and (df["status"] == "ok").all()
+    kept = raw.set_index("cell_id").loc[first["cell_id"], "worker"]
+    assert list(kept) == list(first["worker"])  # the first run's rows are untouched
+    assert (df["gap_pct"] >= -1e-4).all()
+
+
+def test_failed_cells_are_recorded_and_retried_on_request(tmp_path):
+    out = tmp_path / "f.csv"
+    grid = {"soc_batt_initial": [0.9, 0.05], "route.laps": [1]}
+    df = emsopt.sweep(["bus-sort2"], ["aecms"], grid, out=out, workers=2, progress=False)
+    assert len(df) == 2
+    bad = df[df["error"] != ""]
+    assert len(bad) == 1 and "outside the battery window" in bad["error"].iloc[0]
+    again = emsopt.sweep(["bus-sort2"], ["aecms"], grid, out=out, workers=1, progress=False,
+                         retry_failed=True)  # fmt: skip
+    assert len(again) == 2 and len(pd.read_csv(out)) == 3  # the failed cell ran once more
+    with pytest.raises(InvalidParameterError, match="another sweep"):
+        emsopt.sweep(["bus-sort2"], ["aecms"], {"current_weight": [0.0]}, out=out, progress=False)
