@@ -113,6 +113,16 @@ def test_every_method_has_a_formulation_page_that_names_its_module():
         assert name in page.read_text()
 
 
+def test_every_formulation_page_names_modules_that_exist():
+    pages = sorted((ROOT / "formulations").glob("*.md"))
+    assert pages
+    for page in pages:
+        paths = set(re.findall(r"emsopt/[\w/]+\.py", page.read_text()))
+        assert paths, f"{page.name} names no module"
+        for rel in paths:
+            assert (ROOT / rel).exists(), f"{page.name} names {rel}, which does not exist"
+
+
 def test_every_option_of_every_method_is_documented():
     for name in method_names():
         spec = get_method(name)
