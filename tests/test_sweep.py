@@ -87,3 +87,18 @@ def test_failed_cells_are_recorded_and_retried_on_request(tmp_path):
     assert len(again) == 2 and len(pd.read_csv(out)) == 3  # the failed cell ran once more
     with pytest.raises(InvalidParameterError, match="another sweep"):
         emsopt.sweep(["bus-sort2"], ["aecms"], {"current_weight": [0.0]}, out=out, progress=False)
+
+
+def test_sweep_on_an_existing_cluster_by_its_scheduler_address(tmp_path):
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:  # fmt: skip
+        df = emsopt.sweep(["bus-sort2"], ["aecms", "battery_only"], {"route.laps": [1]},
+                          out=tmp_path / "s.csv", scheduler=cluster.scheduler_address,
+                          progress=False)  # fmt: skip
+        assert len(df) == 2 and (df["status"] == "ok").all()
+        assert df["worker"].nunique() == 1  # the cluster's one worker ran both
+    with pytest.raises(InvalidParameterError, match="cannot reach the Dask scheduler"):
+        emsopt.sweep(["bus-sort2"], ["aecms"], {"route.laps": [1]}, out=tmp_path / "t.csv",
+                     scheduler="tcp://127.0.0.1:9", progress=False)  # fmt: skip
