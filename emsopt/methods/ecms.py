@@ -103,7 +103,7 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance):
     tol = 1e-6 * problem.supercapacitor.energy_max_j
 
     e_req = problem.e_sc_terminal_min - tol
-    e_span = problem.supercapacitor.energy_upper_j - problem.supercapacitor.energy_min_j
+    misses_seen = []  # (factor, final energy above the requirement [J]) of the missing runs
 
     def run(s):
         """One shot: (meets the terminal condition, final energy above the requirement [J]
@@ -113,32 +113,34 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance):
                             out)  # fmt: skip
         status = "infeasible" if short > 0 else ("ok" if e_end >= e_req else "terminal_violated")
         tried.append((s, status))
-        return status == "ok", (e_end - e_req if short <= 0 else np.nan), status
+        above = e_end - e_req if short <= 0 else np.nan
+        if status != "ok":
+            misses_seen.append((s, above))
+        return status == "ok", above, status
 
     # bracket: lo misses the terminal condition (SC energy too cheap), hi meets it; the step
     # from the first guess grows (2 %, 4 %, 8 %, ...), so a good guess gives a narrow bracket
-    ok, f, status = run(guess)
+    ok, _, status = run(guess)
     lo = hi = guess
-    f_lo = f_hi = f
     grow = 0.02
     if ok:
         for _ in range(shots):
             cand = hi / (1.0 + grow)
             grow *= 2.0
-            c_ok, c_f, status = run(cand)
+            c_ok, _, status = run(cand)
             if c_ok:
-                hi, f_hi = cand, c_f
+                hi = cand
             else:
-                lo, f_lo = cand, c_f
+                lo = cand
                 break
         else:
             lo = None  # even a very cheap SC meets the target: keep the cheapest tried
     else:
         for _ in range(shots):
-            lo, f_lo = hi, f_hi
+            lo = hi
             hi = hi * (1.0 + grow)
             grow *= 2.0
-            ok, f_hi, status = run(hi)
+            ok, _, status = run(hi)
             if ok:
                 break
         else:
@@ -147,32 +149,34 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance):
                 f"'{problem.terminal_sc}' ({len(tried)} shots, last status {status}); the "
                 "problem may need a preview the Hamiltonian rule cannot give"
             )
-    # shrink to the smallest factor that meets the condition: regula falsi on the final
-    # energy (Illinois: a side that stays is halved in weight) while the final energy above
-    # the requirement is informative, bisection where it saturates (an SC that ends full),
-    # where a run was infeasible or where the map jumps; only a meeting run becomes hi
+    # shrink to the smallest factor that meets the condition. The misses' final energies are
+    # informative (short of the requirement by a measurable amount), the meets' may saturate
+    # (an SC that ends full), so the zero of the secant through the two largest misses
+    # predicts the smallest meeting factor: probe just above it, then just below it.
+    # Bisection where there is no such secant (fewer than two misses with a final energy, a
+    # miss side that does not rise, a prediction outside the bracket, a jump of the map).
+    # Only a meeting run becomes hi, so the factor returned always meets the condition.
     if lo is not None:
-        side = 0
+        up = True
         for _ in range(shots):
             if hi - lo <= tolerance * hi:
                 break
             width = hi - lo
-            if np.isfinite(f_lo) and f_hi > 1e-3 * e_span:
-                mid = hi - f_hi * width / (f_hi - f_lo)
-                mid = min(max(mid, lo + 0.1 * width), hi - 0.1 * width)
-            else:
+            mid = None
+            misses = sorted((x, g) for x, g in misses_seen if x <= lo and np.isfinite(g))[-2:]
+            if len(misses) == 2 and misses[1][1] > misses[0][1]:
+                (s1, g1), (s2, g2) = misses
+                pred = s2 - g2 * (s2 - s1) / (g2 - g1)
+                if lo < pred < hi:
+                    mid = pred * (1.0 + 0.4 * tolerance if up else 1.0 - 0.4 * tolerance)
+                    mid = min(max(mid, lo + 1e-3 * width), hi - 1e-3 * width)
+            if mid is None:
                 mid = lo + 0.5 * width
-            m_ok, f_mid, _ = run(mid)
+            m_ok, _, _ = run(mid)
             if m_ok:
-                hi, f_hi = mid, f_mid
-                if side == 1:
-                    f_lo *= 0.5
-                side = 1
+                hi, up = mid, False
             else:
-                lo, f_lo = mid, f_mid
-                if side == -1:
-                    f_hi *= 0.5
-                side = -1
+                lo, up = mid, True
     policy = ECMSPolicy(hi, dynamic, reset)
     policy.info = {"s0": hi, "costate": costate, "arcs": arcs, "first_guess": guess,
                    "guess_from": source, "shots": len(tried)}  # fmt: skip
