@@ -13,6 +13,7 @@ import numpy as np
 FIGURES = (
     ("demand", "Demand at the DC bus and elevation"),
     ("power", "Battery and SC (converter) power per method"),
+    ("power_detail", "Battery and SC power per method: detail around the highest demand"),
     ("soc", "Battery and SC state of charge per method"),
     ("losses", "Where the energy goes: losses per method"),
     ("tradeoff", "Gap to the bound against computing time"),
@@ -58,13 +59,26 @@ def demand_figure(problem):
     return fig
 
 
-def _per_method_panels(comp, top, bottom, labels, step):
+def detail_window(problem, stages: int = 60):
+    """(x0, x1) in plot units: about ``stages`` stages (at most the route) centred on the stage
+    of the highest demand, for a detail of the per-method figures."""
+    st = problem.stages
+    x, _ = st.plot_axis()
+    k = int(np.argmax(st.P_D))
+    lo = max(0, min(k - stages // 2, st.n - stages))
+    hi = min(st.n, lo + stages)
+    return float(x[lo]), float(x[hi])
+
+
+def _per_method_panels(comp, top, bottom, labels, step, window=None):
     """Two stacked panels over the route, one line per method: top(r) and bottom(r) give the
     values (stage values drawn as steps when ``step``, state values at the stage boundaries
-    otherwise)."""
+    otherwise); ``window`` = (x0, x1) limits the x axis."""
     plt = _plt()
     x, xlabel = comp.problem.stages.plot_axis()
     fig, ax = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    if window is not None:
+        ax[1].set_xlim(*window)
     for r in comp.results:
         for axis, values in ((ax[0], top(r)), (ax[1], bottom(r))):
             if step:
@@ -79,11 +93,13 @@ def _per_method_panels(comp, top, bottom, labels, step):
     return fig, ax
 
 
-def power_figure(comp):
-    """Battery terminal power P_B and converter (SC) power P_cv per method."""
+def power_figure(comp, window=None):
+    """Battery terminal power P_B and converter (SC) power P_cv per method; ``window`` =
+    (x0, x1) in the x axis's units for a detail."""
     fig, _ = _per_method_panels(
         comp, lambda r: r["P_B"] / 1e3, lambda r: r["P_cv"] / 1e3,
         ("battery P_B [kW]", "converter P_cv [kW]\n(> 0: SC discharges)"), step=True,
+        window=window,
     )  # fmt: skip
     return fig
 
@@ -172,6 +188,7 @@ def comparison_figures(comp) -> dict:
     return {
         "demand": demand_figure(comp.problem),
         "power": power_figure(comp),
+        "power_detail": power_figure(comp, window=detail_window(comp.problem)),
         "soc": soc_figure(comp),
         "losses": losses_figure(comp),
         "tradeoff": tradeoff_figure(comp),
