@@ -140,7 +140,13 @@ def cmd_compare(args):
         comp.to_json(args.json)
         written.append(Path(args.json))
     if args.report:
-        written.append(Path(comp.report(args.report)))
+        try:
+            written.append(Path(comp.report(args.report)))
+        except Exception as exc:  # a figure that cannot be drawn must not lose the run
+            done = ", ".join(str(w) for w in written) or "nothing else"
+            print(f"emsopt: error: report: {type(exc).__name__}: {' '.join(str(exc).split())}; "
+                  f"wrote {done}", file=sys.stderr)  # fmt: skip
+            return 2
     if written:
         print("wrote " + ", ".join(str(w) for w in written))
     return 0
@@ -152,6 +158,9 @@ def cmd_sweep(args):
     scenarios = [x.strip() for x in args.scenarios.split(",") if x.strip()]
     methods = [x.strip() for x in args.methods.split(",") if x.strip()]
     params = {}
+    keys = [item.partition("=")[0].strip() for item in args.param or []]
+    if len(set(keys)) < len(keys):
+        raise InvalidParameterError("--param: a key given twice; give KEY=V1,V2,... once")
     for key, raw in _pairs(args.param, "--param", "KEY=V1,V2,...").items():
         params[key] = [_parse_value(v.strip()) for v in raw.split(",") if v.strip()]
     per = _method_options(args.option, methods)

@@ -46,7 +46,7 @@ def demand_figure(problem):
     route = problem.route
     if route is not None and st.kind == "position":
         ax2 = ax.twinx()
-        xr = (route.s_m - route.s_m[0]) / 1000.0  # km, as plot_axis
+        xr = route.s_m / 1000.0  # km, as plot_axis (stages keep the route's own distances)
         ax2.fill_between(xr, route.z_m, route.z_m.min(), color="tab:green", alpha=0.15, lw=0)
         ax2.plot(xr, route.z_m, color="tab:green", lw=0.8)
         ax2.set_ylabel("elevation [m]", color="tab:green")
@@ -142,19 +142,30 @@ def tradeoff_figure(comp):
 
     fig, ax = plt.subplots(figsize=(8, 5))
     markers = {"causal": "o", "look-ahead": "s", "full route": "^"}
+    drawn = 0
     for r in comp.results:
         gap = r.gap_pct
         if gap is None or not r.feasible:
             continue
         kind = method_class(r.method, r.options).split(" p=")[0]
         t = max(r.metrics["solve_time_s"], 1e-4)
-        ax.scatter([t], [max(gap, 1e-4)], marker=markers.get(kind, "x"), s=40)
-        ax.annotate(r.method, (t, max(gap, 1e-4)), fontsize=7, xytext=(4, 3),
+        label = r.method
+        if gap < 0:  # below a certified bound: a bug somewhere, never hidden
+            label += f" (BELOW THE BOUND: {gap:.2g} %)"
+            ax.scatter([t], [1e-4], marker="X", s=80, color="red")
+        else:
+            ax.scatter([t], [max(gap, 1e-4)], marker=markers.get(kind, "x"), s=40)
+        ax.annotate(label, (t, max(gap, 1e-4)), fontsize=7, xytext=(4, 3),
                     textcoords="offset points")  # fmt: skip
+        drawn += 1
     for kind, m in markers.items():
         ax.scatter([], [], marker=m, color="0.3", label=kind)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+    if drawn:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    else:
+        ax.text(0.5, 0.5, "no feasible result with a gap to a bound\n(compare(..., bound=True))",
+                ha="center", va="center", transform=ax.transAxes)  # fmt: skip
     ax.set_xlabel("computing time [s] (planning and all decisions)")
     ax.set_ylabel("gap to the lower bound [%]")
     ax.legend(fontsize=8, title="what the method knows", title_fontsize=8)
@@ -170,14 +181,18 @@ def track_figure(route):
     plt = _plt()
     lat, lon = np.asarray(route.lat_deg), np.asarray(route.lon_deg)
     fig, ax = plt.subplots(figsize=(5, 5))
-    sc = ax.scatter(lon, lat, c=route.z_m, s=4, cmap="viridis")
-    ax.plot(lon, lat, color="0.4", lw=0.5)
+    ax.plot(lon, lat, color="0.4", lw=0.8)
+    # the track's own points (the route's knots may differ in number: stops, resampling)
+    sc = None
+    if np.size(route.z_m) == lat.size:
+        sc = ax.scatter(lon, lat, c=route.z_m, s=4, cmap="viridis")
     ax.plot(lon[:1], lat[:1], "go", label="start")
     ax.plot(lon[-1:], lat[-1:], "rs", label="end")
     ax.set_aspect(1.0 / np.cos(np.radians(np.mean(lat))))
     ax.set_xlabel("longitude [deg]")
     ax.set_ylabel("latitude [deg]")
-    fig.colorbar(sc, ax=ax, label="elevation [m]")
+    if sc is not None:
+        fig.colorbar(sc, ax=ax, label="elevation [m]")
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig

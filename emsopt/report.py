@@ -135,7 +135,7 @@ def _summary_rows(problem) -> list[tuple[str, str]]:
 def render_report(comp, *, title: str | None = None) -> str:
     """The report as one HTML string."""
     from . import __version__
-    from .figures import FIGURES, comparison_figures, track_figure
+    from .figures import comparison_figures, track_figure
 
     p = comp.problem
     title = title or f"emsopt comparison: {p.name}"
@@ -161,8 +161,19 @@ def render_report(comp, *, title: str | None = None) -> str:
         parts.append(f'<tr><th class="s">{html.escape(key)}</th>'
                      f'<td class="s">{html.escape(value)}</td></tr>')  # fmt: skip
     parts.append("</tbody></table>")
-    figs = comparison_figures(comp)
-    track = track_figure(p.route)
+    import matplotlib.pyplot as plt
+
+    try:
+        figs = comparison_figures(comp)
+        track = track_figure(p.route)
+        return _assemble(parts, figs, track, comp)
+    finally:
+        plt.close("all")
+
+
+def _assemble(parts, figs, track, comp) -> str:
+    from .figures import FIGURES
+
     if track is not None:
         parts.append(
             f'<figure id="fig-track"><img alt="route track" src="data:image/png;base64,'

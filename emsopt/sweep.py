@@ -16,7 +16,11 @@ kill cut short is dropped on resume.
 
 The cells run on ``dask.distributed``: a local cluster of ``workers`` processes by default (one
 thread each, numba limited to ``threads_per_worker`` threads), or an existing cluster given by
-its scheduler address.
+its scheduler address. The workers are separate processes: a method registered in a notebook
+or script must be registered in an importable module the workers import too (a cell of a
+method they do not know fails with UnknownNameError). A cell's identity hashes the scenario's
+resolved values (an edited scenario file makes new cells), the method's resolved options and
+whether the bound is computed; a row a worker failure stopped is run again on resume.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import hashlib
 import io
 import itertools
 import json
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -34,23 +39,27 @@ from pathlib import Path
 from .errors import EmsoptError, InvalidParameterError
 
 KEY_COLUMNS = ("cell_id", "scenario", "method")
-TAIL_COLUMNS = ("error", "cell_wall_s", "worker")
+TAIL_COLUMNS = ("bound_J", "bound_error", "error", "cell_wall_s", "worker")
+WORKER_FAILURE = "worker failure: "  # a row whose cell never ran to its end: rerun on resume
 
 
 @dataclass(frozen=True)
 class Cell:
-    """One cell of a sweep: a scenario, a method, scenario overrides and method options."""
+    """One cell of a sweep: a scenario, a method, scenario overrides and method options.
+
+    ``fingerprint`` is what the cell's identity hashes: the scenario's resolved values (with the
+    overrides applied, so an edited scenario file is a new cell), the method, its resolved
+    options (defaults included) and whether the bound is computed."""
 
     scenario: str
     method: str
-    overrides: tuple  # ((key, value), ...) scenario keys
-    options: tuple  # ((option, value), ...) method options
+    overrides: tuple  # ((key as given, value), ...) scenario keys, values in the schema's types
+    options: tuple  # ((option, value), ...) method options as given
+    fingerprint: str = ""
 
     @property
     def cell_id(self) -> str:
-        text = json.dumps([self.scenario, self.method, list(self.overrides), list(self.options)],
-                          sort_keys=True, default=str)  # fmt: skip
-        return hashlib.sha1(text.encode()).hexdigest()[:16]
+        return hashlib.sha1(self.fingerprint.encode()).hexdigest()[:16]
 
     def parameters(self) -> dict:
         out = dict(self.overrides)
@@ -58,54 +67,79 @@ class Cell:
         return out
 
 
-def grid_cells(scenarios, methods, parameters: dict | None = None, method_options=None):
-    """The cells of a grid (see the module doc); validates every name and key first."""
-    from .methods import get_method
-    from .scenario import load_scenario, resolve_key
+def _plain_value(v):
+    """numpy scalars and arrays as plain Python values (the ids and the CSV need them)."""
+    if hasattr(v, "tolist"):
+        return v.tolist()
+    if isinstance(v, list | tuple):
+        return [_plain_value(x) for x in v]
+    return v
 
-    scenarios = list(scenarios)
-    methods = list(methods)
+
+def grid_cells(scenarios, methods, parameters: dict | None = None, method_options=None,
+               bound: bool = True):  # fmt: skip
+    """The cells of a grid (see the module doc); validates every name, key and value first
+    (in the calling process, so that no cell fails for a mistake in the grid itself)."""
+    from .methods import get_method
+    from .scenario import SCHEMA, _coerce, load_scenario, resolve_key
+
+    scenarios = list(dict.fromkeys(scenarios))
+    methods = list(dict.fromkeys(methods))
     if not scenarios or not methods:
         raise InvalidParameterError("sweep: give at least one scenario and one method")
     parameters = dict(parameters or {})
     method_options = dict(method_options or {})
     for name in methods:
         get_method(name)  # unknown names raise
-    for name in scenarios:
-        load_scenario(name)
-    scen_keys, meth_keys = {}, {}
+    loaded = {name: load_scenario(name) for name in scenarios}
+    scen_keys, meth_keys, canonical = {}, {}, {}
     for key, values in parameters.items():
-        values = list(values)
+        values = list(dict.fromkeys(_plain_value(v) for v in values))
         if not values:
             raise InvalidParameterError(f"sweep: parameter '{key}' has no values")
         method, dot, option = key.partition(".")
         if dot and method in methods:
             get_method(method).resolve_options({option: None})  # an unknown option raises
             meth_keys.setdefault(method, {})[option] = values
-        elif dot and method not in methods and _is_method(method):
+            continue
+        if dot and _is_method(method):
             raise InvalidParameterError(
                 f"sweep: parameter '{key}' is for method '{method}', which is not swept "
                 f"({', '.join(methods)})"
             )
-        else:
-            resolve_key(key)  # an unknown scenario key raises
-            scen_keys[key] = values
+        section, name = resolve_key(key)  # an unknown scenario key raises
+        full = f"{section}.{name}" if section else name
+        if full in canonical:
+            raise InvalidParameterError(
+                f"sweep: parameters '{canonical[full]}' and '{key}' are the same scenario key"
+            )
+        canonical[full] = key
+        typ = SCHEMA[section][name][0]
+        scen_keys[key] = list(dict.fromkeys(_coerce(key, v, typ) for v in values))
     for name, opts in method_options.items():
         if name not in methods:
             raise InvalidParameterError(f"sweep: options given for '{name}', which is not swept")
         get_method(name).resolve_options(opts)
     cells = []
-    s_items = list(scen_keys.items())
+    s_items = sorted(scen_keys.items())
     for scenario in scenarios:
         for s_vals in itertools.product(*(v for _, v in s_items)):
             overrides = tuple((k, v) for (k, _), v in zip(s_items, s_vals))
+            data = loaded[scenario].with_overrides(dict(overrides)).data  # bad values raise here
             for method in methods:
-                m_items = list(meth_keys.get(method, {}).items())
+                m_items = sorted(meth_keys.get(method, {}).items())
                 base = dict(method_options.get(method, {}))
+                spec = get_method(method)
                 for m_vals in itertools.product(*(v for _, v in m_items)):
                     opts = {**base, **{k: v for (k, _), v in zip(m_items, m_vals)}}
-                    cells.append(Cell(scenario, method, overrides, tuple(sorted(opts.items()))))
-    return cells
+                    resolved = spec.resolve_options(opts)
+                    fp = json.dumps([data, method, sorted(resolved.items()), bool(bound)],
+                                    sort_keys=True, default=str)  # fmt: skip
+                    cells.append(Cell(scenario, method, overrides, tuple(sorted(opts.items())), fp))
+    unique = {}
+    for c in cells:
+        unique.setdefault(c.cell_id, c)
+    return list(unique.values())
 
 
 def _is_method(name):
@@ -119,33 +153,44 @@ _BOUNDS: dict = {}
 
 def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1) -> dict:
     """Run one cell (in a worker): the row of the table. Never raises for an emsopt error or a
-    solver failure: the row's ``error`` says what happened."""
+    solver failure: the row's ``error`` says what happened; a bound that fails leaves the
+    method's result and says why in ``bound_error``."""
     import os
     import socket
 
     t0 = time.perf_counter()
     row = {"cell_id": cell.cell_id, "scenario": cell.scenario, "method": cell.method,
-           **cell.parameters(), "error": "",
+           **cell.parameters(), "error": "", "bound_error": "",
            "worker": f"{socket.gethostname()}:{os.getpid()}"}  # fmt: skip
     try:
         import numba
 
         numba.set_num_threads(min(numba_threads, numba.config.NUMBA_NUM_THREADS))
-        from .methods.convex import lower_bound
         from .scenario import load_scenario
         from .solve import solve
 
         problem = load_scenario(cell.scenario, dict(cell.overrides)).problem()
         result = solve(problem, cell.method, **dict(cell.options))
-        if bound and result.lower_bound_J is None:
-            key = (cell.scenario, cell.overrides)
-            if key not in _BOUNDS:
-                _BOUNDS[key] = lower_bound(problem)
-            result.set_gap_reference(_BOUNDS[key])
-        row.update({k: v for k, v in result.to_dict().items() if k != "method"})
     except (EmsoptError, ArithmeticError, ValueError, RuntimeError) as exc:
         row["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
         row["status"] = "error"
+        row["cell_wall_s"] = time.perf_counter() - t0
+        return row
+    lb = result.lower_bound_J
+    if bound and lb is None:
+        key = (cell.scenario, cell.overrides)
+        if key not in _BOUNDS:
+            try:
+                from .methods.convex import lower_bound
+
+                _BOUNDS[key] = (lower_bound(problem), "")
+            except (EmsoptError, ArithmeticError, ValueError, RuntimeError) as exc:
+                _BOUNDS[key] = (None, f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+        lb, row["bound_error"] = _BOUNDS[key]
+        if lb is not None:
+            result.set_gap_reference(lb)
+    row.update({k: v for k, v in result.to_dict().items() if k != "method"})
+    row["bound_J"] = lb
     row["cell_wall_s"] = time.perf_counter() - t0
     return row
 
@@ -162,28 +207,38 @@ class Table:
         if not self.path.parent.exists():
             raise InvalidParameterError(f"sweep: folder '{self.path.parent}' does not exist")
         metrics = [m for m in METRIC_FIELDS if m != "method"]
-        self.columns = [*KEY_COLUMNS, *parameter_keys, *metrics, *TAIL_COLUMNS]
+        # a parameter named like a metric (soc_batt_initial) is one column: the same value
+        self.columns = list(dict.fromkeys([*KEY_COLUMNS, *parameter_keys, *metrics,
+                                           *TAIL_COLUMNS]))  # fmt: skip
 
     def finished(self, retry_failed: bool) -> dict:
-        """cell_id -> error ('' for a success) of the rows already in the table; drops a last
-        line a kill cut short, and checks the header is this sweep's."""
-        if not self.path.exists() or self.path.stat().st_size == 0:
+        """cell_id -> error ('' for a success) of the rows already in the table. Checks first
+        that the header is this sweep's; a last line a kill cut short is cut off in place (the
+        rows before it are never rewritten); rows of cells a worker failure stopped count as
+        not done."""
+        if not self.path.exists():
             return {}
         raw = self.path.read_bytes()
-        if not raw.endswith(b"\n"):
-            raw = raw[: raw.rfind(b"\n") + 1]
-            self.path.write_bytes(raw)
-        reader = csv.DictReader(io.StringIO(raw.decode("utf-8")))
-        if reader.fieldnames != self.columns:
+        end = raw.rfind(b"\n") + 1
+        header, _, _ = raw.partition(b"\n")
+        if end == 0:  # not even a whole header line: a kill during the first write
+            os.truncate(self.path, 0)
+            return {}
+        columns = next(csv.reader([header.decode("utf-8")]))
+        if columns != self.columns:
             raise InvalidParameterError(
                 f"sweep: '{self.path}' holds another sweep's table (its columns differ); give "
                 "another output file or remove it"
             )
+        if end < len(raw):
+            os.truncate(self.path, end)
+            raw = raw[:end]
         done = {}
-        for row in reader:
+        for row in csv.DictReader(io.StringIO(raw.decode("utf-8"))):
             if row.get("cell_id"):
                 done[row["cell_id"]] = row.get("error", "")
-        return {k: e for k, e in done.items() if not (retry_failed and e)}
+        return {k: e for k, e in done.items()
+                if not e.startswith(WORKER_FAILURE) and not (retry_failed and e)}  # fmt: skip
 
     def append(self, row: dict) -> None:
         new = not self.path.exists() or self.path.stat().st_size == 0
@@ -242,7 +297,8 @@ def sweep(scenarios, methods, parameters=None, *, out, method_options=None, sche
         parameters: key -> values (scenario keys, or METHOD.OPTION for one method's cells).
         out: the CSV file; finished cells already in it are skipped (see the module doc).
         method_options: method -> options held fixed in every cell of that method.
-        scheduler: address of an existing Dask scheduler (None: a local cluster).
+        scheduler: address of an existing Dask scheduler (None: a local cluster of
+            ``workers`` processes; with an address, ``workers`` is not used).
         workers: processes of the local cluster; threads_per_worker: numba threads per cell.
         bound: fill gap_pct with the convex relaxation's bound of each cell's problem.
         retry_failed: run again the cells whose earlier row records an error.
@@ -252,8 +308,8 @@ def sweep(scenarios, methods, parameters=None, *, out, method_options=None, sche
 
     if int(workers) < 1 or int(threads_per_worker) < 1:
         raise InvalidParameterError("sweep: workers and threads_per_worker must be >= 1")
-    cells = grid_cells(scenarios, methods, parameters, method_options)
-    keys = list(dict.fromkeys(k for c in cells for k in c.parameters()))
+    cells = grid_cells(scenarios, methods, parameters, method_options, bound)
+    keys = sorted(dict.fromkeys(k for c in cells for k in c.parameters()))
     table = Table(out, keys)
     done = table.finished(retry_failed)
     todo = [c for c in cells if c.cell_id not in done]
@@ -295,7 +351,8 @@ def _run_on_dask(cells, table, scheduler, workers, threads, bound, bar):
                 cell = futures[fut]
                 row = {"cell_id": cell.cell_id, "scenario": cell.scenario, "method": cell.method,
                        **cell.parameters(), "status": "error",
-                       "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}  # fmt: skip
+                       "error": f"{WORKER_FAILURE}{type(exc).__name__}: "
+                                f"{' '.join(str(exc).split())}"}  # fmt: skip
             table.append(row)
             bar.update(row)
     finally:

@@ -45,7 +45,9 @@ def test_an_unreachable_target_raises_solver_error():
 
 
 @pytest.mark.parametrize("options, match", [({"costate": "frozen"}, "costate"),
-                                            ({"max_shots": 2}, "max_shots")])  # fmt: skip
+                                            ({"max_shots": 2}, "max_shots"),
+                                            ({"s0": 0.0}, "s0"), ({"s0": float("nan")}, "s0"),
+                                            ({"s0": -1.0}, "s0"), ({"tolerance": 0}, "tolerance")])  # fmt: skip
 def test_bad_ecms_options(lap, options, match):
     with pytest.raises(InvalidParameterError, match=match):
         emsopt.solve(lap, "ecms", **options)

@@ -61,6 +61,7 @@ def test_ipopt_failure_raises_solver_error_with_status_and_attempts(lap):
     "options, match",
     [
         ({"warm_start": "moving_average"}, "warm_start"),
+        ({"warm_start": "battery_only"}, "warm_start"),
         ({"smoothing": 0.9}, "smoothing"),
         ({"ipopt": {"no_such_option": 1}}, "no_such_option"),
         ({"ipopt": "fast"}, "dict"),

@@ -29,8 +29,9 @@ def gpx_comp(tmp_path_factory):
     t = np.linspace(0.0, np.pi, 150)
     lat, lon = 50.0 + 0.01 * np.sin(t), 14.4 + 0.02 * (1 - np.cos(t))
     ele = 200.0 + 25.0 * np.sin(t) ** 2
-    pts = "".join(f'<trkpt lat="{a:.7f}" lon="{b:.7f}"><ele>{e:.2f}</ele></trkpt>'
-                  for a, b, e in zip(lat, lon, ele))  # fmt: skip
+    pts = [f'<trkpt lat="{a:.7f}" lon="{b:.7f}"><ele>{e:.2f}</ele></trkpt>'
+           for a, b, e in zip(lat, lon, ele)]  # fmt: skip
+    pts = "".join(pts[:10] + [pts[9]] + pts[10:])  # a repeated point, as recorded tracks have
     gpx = folder / "arc.gpx"
     gpx.write_text('<?xml version="1.0"?><gpx version="1.1" creator="t" '
                    f'xmlns="http://www.topografix.com/GPX/1/1"><trk><trkseg>{pts}</trkseg></trk></gpx>')  # fmt: skip
@@ -126,3 +127,11 @@ def test_cli_report(tmp_path, capsys):
     code = main(["compare", "--methods", "battery_only", "--sweep", "soc_batt_initial=0.9,0.8",
                  "--report", str(path)])  # fmt: skip
     assert code == 2 and "not with --sweep" in capsys.readouterr().err
+
+
+def test_report_without_a_bound_still_renders(tmp_path):
+    prob = emsopt.load_scenario("car-udds").problem()
+    comp = emsopt.compare(prob, ["battery_only", "aecms"], bound=False)
+    text = open(comp.report(tmp_path / "n.html"), encoding="utf-8").read()
+    assert "No bound was computed" in text
+    assert text.count('src="data:image/png;base64,') == len(FIGURES)

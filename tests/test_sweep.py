@@ -102,3 +102,39 @@ def test_sweep_on_an_existing_cluster_by_its_scheduler_address(tmp_path):
     with pytest.raises(InvalidParameterError, match="cannot reach the Dask scheduler"):
         emsopt.sweep(["bus-sort2"], ["aecms"], {"route.laps": [1]}, out=tmp_path / "t.csv",
                      scheduler="tcp://127.0.0.1:9", progress=False)  # fmt: skip
+
+
+def test_cell_ids_are_stable_and_values_are_checked_before_any_cell_runs():
+    import numpy as np
+
+    a = grid_cells(["bus-sort2"], ["aecms", "mpc"],
+                   {"soc_batt_initial": [0.9, 0.7], "mpc.horizon": [10, 20]})  # fmt: skip
+    b = grid_cells(["bus-sort2"], ["mpc", "aecms"],
+                   {"mpc.horizon": np.array([10, 20]), "soc_batt_initial": [0.9, 0.7, 0.9]})  # fmt: skip
+    assert {c.cell_id for c in a} == {c.cell_id for c in b}  # order, numpy, duplicates
+    c = grid_cells(["bus-sort2"], ["aecms"], {"sc_cells_parallel": np.arange(1, 3)})
+    assert [dict(x.overrides)["sc_cells_parallel"] for x in c] == [1, 2]
+    with pytest.raises(InvalidParameterError, match="expected a int"):
+        grid_cells(["bus-sort2"], ["aecms"], {"sc_cells_parallel": [1.5]})
+    with pytest.raises(InvalidParameterError, match="same scenario key"):
+        grid_cells(["bus-sort2"], ["aecms"],
+                   {"soc_batt_initial": [0.9], "problem.soc_batt_initial": [0.8]})  # fmt: skip
+    # the bound is part of a cell's identity: a run without it is another cell
+    d = grid_cells(["bus-sort2"], ["aecms"], {"soc_batt_initial": [0.9]}, bound=False)
+    assert d[0].cell_id not in {x.cell_id for x in a}
+
+
+def test_a_cut_line_is_dropped_in_place_and_a_cut_header_starts_afresh(tmp_path):
+    from emsopt.sweep import Table
+
+    t = Table(tmp_path / "t.csv", ["route.laps"])
+    t.append({"cell_id": "a", "scenario": "s", "method": "m", "status": "ok"})
+    t.append({"cell_id": "b", "scenario": "s", "method": "m", "status": "ok"})
+    with open(t.path, "a") as fh:
+        fh.write("c,s,m,1,ok,4.2")  # a kill in the middle of a line
+    assert set(t.finished(retry_failed=False)) == {"a", "b"}
+    assert t.path.read_text().endswith("\n")
+    t.append({"cell_id": "w", "error": "worker failure: KilledWorker: x"})
+    assert "w" not in t.finished(retry_failed=False)  # runs again on resume
+    (tmp_path / "h.csv").write_text("cell_id,scen")  # a kill during the first write
+    assert Table(tmp_path / "h.csv", ["route.laps"]).finished(False) == {}

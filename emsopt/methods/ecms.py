@@ -14,6 +14,8 @@ the SC energy balance, averaged over the route, where the relaxation solves.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -93,7 +95,13 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance):
     reset = arcs == "reset"
     shots = integer("ecms: max_shots", max_shots, minimum=4)
     dynamic = costate == "dynamic"
+    if s0 is not None and not (isinstance(s0, int | float) and math.isfinite(s0) and s0 > 0):
+        raise InvalidParameterError(f"ecms: s0={s0!r}; valid is a finite factor > 0 (or None)")
+    if not (isinstance(tolerance, int | float) and 0 < tolerance < 1):
+        raise InvalidParameterError(f"ecms: tolerance={tolerance!r}; valid is 0 < tolerance < 1")
     guess = dual_guess(problem) if s0 is None else float(s0)
+    if guess is not None and not (math.isfinite(guess) and guess > 0):
+        guess = None  # a degenerate dual (no SC use at all): start from 1.0
     source = "given" if s0 is not None else ("convex dual" if guess is not None else "1.0")
     guess = 1.0 if guess is None else guess
     tried = []
@@ -179,7 +187,8 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance):
                 lo, up = mid, True
     policy = ECMSPolicy(hi, dynamic, reset)
     policy.info = {"s0": hi, "costate": costate, "arcs": arcs, "first_guess": guess,
-                   "guess_from": source, "shots": len(tried)}  # fmt: skip
+                   "guess_from": source, "shots": len(tried),
+                   "bracket_rel_width": None if lo is None else (hi - lo) / hi}  # fmt: skip
     return policy
 
 

@@ -40,7 +40,7 @@ from ..physics import converter_sc_power_split_sym, interp_sym, sc_voltage, term
 from . import register
 from .convex import EnergyTrackingPolicy
 
-WARM_STARTS = ("dp", "convex", "battery_only")
+WARM_STARTS = ("dp", "convex")
 ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -181,11 +181,16 @@ class Program:
         opts = {"ipopt": dict(settings), "print_time": False}
         try:
             solver = ca.nlpsol("emsopt_nlp", "ipopt", self.solver_inputs, opts)
-        except RuntimeError as exc:  # an option IPOPT does not know, or a bad value
+        except RuntimeError as exc:
             reason = str(exc).splitlines()[-1].split(": ", 1)[-1]
-            raise InvalidParameterError(f"nlp: IPOPT refused an option ({reason})") from None
+            if "option" in reason.lower():  # an option IPOPT does not know, or a bad value
+                raise InvalidParameterError(f"nlp: IPOPT refused an option ({reason})") from None
+            raise SolverError(f"nlp: IPOPT could not be set up ({reason})") from None
         t0 = time.perf_counter()
-        sol = solver(x0=x0, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+        try:
+            sol = solver(x0=x0, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+        except RuntimeError as exc:
+            raise SolverError(f"nlp: IPOPT failed: {str(exc).splitlines()[-1]}") from None
         wall = time.perf_counter() - t0
         stats = solver.stats()
         return sol, stats, wall
@@ -255,6 +260,8 @@ def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt):
         "warm_start": warm_start,
         "warm_start_s": t_warm,
         "warm_start_objective_J": start.objective_J,
+        # a KKT point at the start itself (IPOPT moved nothing): say so rather than hide it
+        "moved_from_warm_start": bool(np.max(np.abs(np.asarray(sol["x"]).ravel() - x0)) > 1e-6),
         "variables": int(prog.lbx.size),
         "constraints": int(prog.lbg.size),
         "P_cv_plan_W": z["P_cv"],
@@ -283,7 +290,7 @@ register(
     description="full-horizon direct NLP of the exact plant (CasADi + IPOPT), warm-started "
     "from a plant trajectory (the DP's by default)",
     options={
-        "warm_start": ("dp", "method whose plant run starts IPOPT: dp, convex, battery_only"),
+        "warm_start": ("dp", "method whose plant run starts IPOPT: dp or convex"),
         "max_iter": (500, "IPOPT iterations at most per attempt"),
         "tol": (1e-9, "IPOPT's tolerance (the objective is scaled to the route's |P_D| dt)"),
         "smoothing": (
