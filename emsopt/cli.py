@@ -182,11 +182,11 @@ def cmd_sweep(args):
 
 
 def _check_report_path(path):
+    """Before the run: the name must end in .html; its folder is made (as --out's is)."""
     p = Path(path)
     if p.suffix.lower() not in (".html", ".htm"):
         raise InvalidParameterError(f"--report: '{path}' should end in .html")
-    if not p.parent.exists():
-        raise InvalidParameterError(f"--report: folder '{p.parent}' does not exist")
+    p.parent.mkdir(parents=True, exist_ok=True)
 
 
 def _progress(i, n, name, result):

@@ -116,7 +116,7 @@ def test_gpx_report_draws_the_track(gpx_comp, tmp_path):
 
 
 def test_cli_report(tmp_path, capsys):
-    path = tmp_path / "c.html"
+    path = tmp_path / "new" / "c.html"  # the README's command writes into a new folder
     code = main(["compare", "--scenario", "car-udds", "--methods", "battery_only,aecms",
                  "--report", str(path)])  # fmt: skip
     assert code == 0 and path.stat().st_size > 10000
