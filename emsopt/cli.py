@@ -31,6 +31,28 @@ def _parse_value(raw: str):
         return raw
 
 
+def _split_values(raw: str) -> list[str]:
+    """V1,V2,... split at the commas outside brackets, braces and quotes, so that a value may
+    be a TOML array or inline table (``nlp.ipopt={max_iter=50, tol=1e-6}``)."""
+    out, depth, quote, cur = [], 0, "", []
+    for ch in raw:
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            out.append("".join(cur).strip())
+            cur = []
+            continue
+        cur.append(ch)
+    out.append("".join(cur).strip())
+    return [v for v in out if v]
+
+
 def _method_options(items, methods):
     per = {}
     for key, raw in _pairs(items, "--option", "METHOD.KEY=VALUE").items():
@@ -114,7 +136,7 @@ def cmd_compare(args):
         if len(args.sweep) > 1:
             raise InvalidParameterError("--sweep: give one KEY=V1,V2,... (a key swept twice?)")
         key, raw = next(iter(_pairs(args.sweep, "--sweep", "KEY=V1,V2,...").items()))
-        values = [_parse_value(v.strip()) for v in raw.split(",") if v.strip()]
+        values = [_parse_value(v) for v in _split_values(raw)]
         comp = compare_sweep(scenario, key, values, names, **per)
         print(comp.comparisons[0].problem.describe())
     else:
@@ -162,7 +184,7 @@ def cmd_sweep(args):
     if len(set(keys)) < len(keys):
         raise InvalidParameterError("--param: a key given twice; give KEY=V1,V2,... once")
     for key, raw in _pairs(args.param, "--param", "KEY=V1,V2,...").items():
-        params[key] = [_parse_value(v.strip()) for v in raw.split(",") if v.strip()]
+        params[key] = [_parse_value(v) for v in _split_values(raw)]
     per = _method_options(args.option, methods)
     df = sweep(scenarios, methods, params, out=args.out, method_options=per,
                scheduler=args.scheduler, workers=args.workers,

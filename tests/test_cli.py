@@ -165,3 +165,11 @@ def test_console_script_entry_point_runs():
         [sys.executable, "-m", "emsopt.cli", "scenarios"], capture_output=True, text=True
     )
     assert r.returncode == 0 and "bus-sort2" in r.stdout
+
+
+def test_swept_values_may_be_toml_arrays_and_inline_tables():
+    from emsopt.cli import _parse_value, _split_values
+
+    raw = '0.9,0.7,{max_iter=50, tol=1e-6},[1, 2],"a,b"'
+    assert [_parse_value(v) for v in _split_values(raw)] == [
+        0.9, 0.7, {"max_iter": 50, "tol": 1e-6}, [1, 2], "a,b"]  # fmt: skip
