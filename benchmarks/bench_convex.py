@@ -24,9 +24,9 @@ def stages_of_length(st: Stages, n: int) -> Stages:
     return Stages(**fields)
 
 
-def timed_solve(problem):
+def timed_solve(problem, joint=False):
     t0 = time.perf_counter()
-    relax = Relaxation(problem, problem.n)
+    relax = Relaxation(problem, problem.n, joint=joint)
     t_build = time.perf_counter() - t0
     relax.solve("CLARABEL")
     total = time.perf_counter() - t0
@@ -45,6 +45,18 @@ def main():
     total, build, comp, solver, iters = min(runs)
     print(f"   total {total:.3f} s = building the cvxpy problem {build:.3f} s + compiling "
           f"{comp:.3f} s + Clarabel {solver:.3f} s (+ interface); {iters} iterations")  # fmt: skip
+
+    print("\n1b. the same with the joint envelope of battery and converter (the default bound)")
+    from emsopt.methods.convex import joint_envelope
+
+    t0 = time.perf_counter()
+    rows, _, _ = joint_envelope(prob)
+    t_env = time.perf_counter() - t0
+    runs = [timed_solve(prob, joint=True) for _ in range(3)]
+    total, build, comp, solver, iters = min(runs)
+    print(f"   lines {rows.size} ({rows.size / prob.n:.1f} per stage) in {t_env:.3f} s (first "
+          f"call, compiled kernel loaded); total {total:.3f} s = building {build:.3f} s + "
+          f"compiling {comp:.3f} s + Clarabel {solver:.3f} s; {iters} iterations")  # fmt: skip
 
     print("\n2. scaling (stages of bus-vecto-urban cut or repeated; terminal condition free)")
     print(f"   {'stages':>7} {'total [s]':>10} {'compile [s]':>12} {'solver [s]':>11} {'iters':>6}")

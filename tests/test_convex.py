@@ -8,7 +8,7 @@ from conftest import unreachable_full_sc_problem
 import emsopt
 from emsopt.errors import InfeasibleProblemError, InvalidParameterError
 from emsopt.methods import method_names
-from emsopt.methods.convex import _piece_value, battery_kappa, converter_majorant
+from emsopt.methods.convex import _piece_value, battery_kappa, converter_majorant, lower_bound
 from emsopt.physics import converter_bus_power
 
 
@@ -135,3 +135,36 @@ def test_analytic_converter_pieces_only_where_their_inverse_form_is_equivalent()
     g = np.array([converter_bus_power(v, p_bp, eta) for v in x])
     g_hat = np.min([_piece_value(pc, x) for pc in pieces], axis=0)
     assert np.all(g_hat >= g - 1e-9)
+
+
+@pytest.mark.parametrize("scenario", ["bus-vecto-urban", "car-udds"])
+def test_the_joint_envelope_lies_below_the_battery_cost_through_the_converter(scenario):
+    from emsopt.methods.convex import battery_kappa, joint_envelope
+    from emsopt.physics import converter_bus_power, converter_sc_power
+
+    prob = emsopt.load_scenario(scenario).problem()
+    rows, a, b = joint_envelope(prob)
+    bat = prob.battery
+    p_bp, eta, rated = prob.powertrain.converter.kernel_args()
+    kappa, _ = battery_kappa(bat, bat.soc_min, bat.soc_max)
+    lo, hi = converter_sc_power(-rated, p_bp, eta), converter_sc_power(rated, p_bp, eta)
+    x = np.linspace(lo, hi, 30011)  # 19x denser than the envelope's samples, other points
+    g = np.array([converter_bus_power(v, p_bp, eta) for v in x])
+    socs = np.linspace(bat.soc_min, bat.soc_max, 201)
+    i_c = bat.max_charge_current_a
+    floor = np.min(-i_c * bat.ocv(socs) - bat.resistance(socs) * i_c**2)
+    for k in range(0, prob.n, max(1, prob.n // 60)):
+        p_b = np.maximum(prob.stages.P_D[k] - g, floor)
+        d = 1.0 - 4.0 * kappa * p_b
+        ok = d >= 0
+        chem = 2.0 * p_b[ok] / (1.0 + np.sqrt(d[ok]))  # the least chemical power for P_B
+        sel = rows == k
+        env = np.max(a[sel][:, None] * x[None, ok] + b[sel][:, None], axis=0)
+        assert np.all(env <= chem + 1e-6), (k, float(np.max(env - chem)))
+
+
+def test_the_joint_envelope_tightens_the_bound_on_vecto():
+    prob = emsopt.load_scenario("bus-vecto-urban").problem()
+    plain = lower_bound(prob, joint=False)
+    joint = lower_bound(prob)
+    assert joint > plain * (1 + 5e-4)  # 0.11 % measured

@@ -194,6 +194,171 @@ def battery_energy_majorant(battery, soc0: float, points: int = 400):
     return a, b, float(phi[-1])
 
 
+@njit(cache=True)
+def _stage_envelope(x, g, kink, p_d, x_floor, floor, pb_max, kappa, eps, out_a, out_b, start):
+    """One stage's lines (written from ``start``; returns the next free index) of a convex
+    minorant of F(x) = f(max(p_d - g(x), floor)) over the SC terminal power x, with
+    f(P) = 2 P / (1 + sqrt(1 - 4 kappa P)) the battery's chemical power for terminal power P
+    at the least R / Voc^2 of the window: the lower hull of F on the samples (the converter's
+    kinks ``kink`` and the floor's kink x_floor among them), thinned to the hull's own lines
+    while every hull vertex stays within ``eps`` [W], lowered by a curvature margin for what
+    lies between samples. Samples where the battery would deliver more than pb_max, the most
+    it can anywhere in its window, are left out (no plant trajectory goes there; near the
+    root's end F's curvature is unbounded)."""
+    m = x.size
+    xs = np.empty(m + 1)
+    fs = np.empty(m + 1)
+    kk = np.zeros(m + 1, dtype=np.bool_)
+    n = 0
+    inserted = False
+    for i in range(m + 1):
+        if not inserted and (i == m or x_floor < x[min(i, m - 1)]):
+            xi, gi, ki = x_floor, p_d - floor, True
+            inserted = True
+            i_src = -1
+        else:
+            i_src = i - 1 if inserted else i
+            if i_src >= m:
+                continue
+            xi, gi, ki = x[i_src], g[i_src], kink[i_src]
+        pb = max(p_d - gi, floor)
+        d = 1.0 - 4.0 * kappa * pb
+        if pb > pb_max or d < 0.0 or (n > 0 and xi <= xs[n - 1]):
+            continue
+        xs[n] = xi
+        fs[n] = 2.0 * pb / (1.0 + d**0.5)
+        kk[n] = ki
+        n += 1
+    # lower convex hull (monotone chain)
+    hull = np.empty(n, dtype=np.int64)
+    h = 0
+    for i in range(n):
+        while h >= 2:
+            i0, i1 = hull[h - 2], hull[h - 1]
+            if (fs[i1] - fs[i0]) * (xs[i] - xs[i0]) >= (fs[i] - fs[i0]) * (xs[i1] - xs[i0]):
+                h -= 1
+            else:
+                break
+        hull[h] = i
+        h += 1
+    if h == 1:  # a single feasible sample: a flat line through it
+        out_a[start] = 0.0
+        out_b[start] = fs[hull[0]] - 1e-6
+        return start + 1
+    # thin: keep a subset of the hull's segments whose maximum is within eps of the hull
+    nseg = h - 1
+    i = 0
+    k = start
+    while True:
+        v0, v1 = hull[i], hull[i + 1]
+        a = (fs[v1] - fs[v0]) / (xs[v1] - xs[v0])
+        out_a[k] = a
+        out_b[k] = fs[v0] - a * xs[v0]
+        k += 1
+        if i >= nseg - 1:
+            break
+        best = i + 1
+        j = i + 2
+        while j < nseg:
+            w0, w1 = hull[j], hull[j + 1]
+            aj = (fs[w1] - fs[w0]) / (xs[w1] - xs[w0])
+            bj = fs[w0] - aj * xs[w0]
+            # the hull less max(L_i, L_j) is convex on each side of the lines' crossing x*
+            # and 0 at the two segments' own vertices: its largest value is at x*
+            if aj <= a:
+                break
+            xc = (out_b[k - 1] - bj) / (aj - a)
+            found = False
+            hc = 0.0
+            for v in range(i, j + 1):  # the hull's value at x* (on one of segments i..j)
+                x0, x1 = xs[hull[v]], xs[hull[v + 1]]
+                if x0 <= xc <= x1:
+                    hc = fs[hull[v]] + (fs[hull[v + 1]] - fs[hull[v]]) * (xc - x0) / (x1 - x0)
+                    found = True
+                    break
+            if not found:
+                break
+            if hc - (a * xc + out_b[k - 1]) > eps:
+                break
+            best = j
+            j += 1
+        i = best
+    # between two samples x_i, x_i+1 (no kink inside: the kinks are samples) F lies above its
+    # chord less h^2 / 8 max|F''|, bounded with twice the larger sampled second difference
+    # of the interval's ends (taken only inside one smooth piece); a line is lowered by what
+    # that allowance exceeds its own distance below the chord there
+    cd = np.zeros(n)
+    for v in range(1, n - 1):
+        if not kk[v]:
+            d1 = (fs[v] - fs[v - 1]) / (xs[v] - xs[v - 1])
+            d2 = (fs[v + 1] - fs[v]) / (xs[v + 1] - xs[v])
+            cd[v] = abs(d2 - d1) / (0.5 * (xs[v + 1] - xs[v - 1]))
+    for q in range(start, k):
+        a, b0 = out_a[q], out_b[q]
+        margin = 0.0
+        for v in range(n - 1):
+            c = max(cd[v], cd[v + 1])
+            if kk[v] and kk[v + 1]:
+                c = max(cd[max(v - 1, 0)], cd[min(v + 2, n - 1)])
+            hv = xs[v + 1] - xs[v]
+            need = 2.0 * c * hv * hv / 8.0
+            if need > 0.0:
+                gap = min(fs[v] - (a * xs[v] + b0), fs[v + 1] - (a * xs[v + 1] + b0))
+                if need > gap:
+                    margin = max(margin, need - gap)
+        out_b[q] = b0 - margin - 1e-6
+    return k
+
+
+def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0):
+    """Per-stage lines (rows, a [-], b [W]) with P_chem,k >= a P_sc,k + b for every plant
+    trajectory: the battery's chemical power as a function of the SC terminal power through the
+    converter's exact map and the battery's loss at the window's least R / Voc^2, convexified
+    per stage. It charges the relaxation for what mixing operating points costs the battery,
+    where the converter's hull alone lets the relaxation time-share along chords for free
+    (formulations/convex.md section 2b). Cached per problem."""
+    key = ("joint_envelope", samples, eps_w)
+    if key in problem._cache:
+        return problem._cache[key]
+    bat, st = problem.battery, problem.stages
+    conv = problem.powertrain.converter
+    p_bp, eta, rated = conv.kernel_args()
+    lo = converter_sc_power(-rated, p_bp, eta)
+    hi = converter_sc_power(rated, p_bp, eta)
+    kappa, _ = battery_kappa(bat, bat.soc_min, bat.soc_max)
+    socs = np.unique(np.concatenate((np.linspace(bat.soc_min, bat.soc_max, 201),
+                                     bat.soc_breakpoints)))  # fmt: skip
+    socs = socs[(socs >= bat.soc_min) & (socs <= bat.soc_max)]
+    # the least battery power the plant allows anywhere in the window (charge limit)
+    floor = float(np.min(-bat.max_charge_current_a * bat.ocv(socs)
+                         - bat.resistance(socs) * bat.max_charge_current_a**2))  # fmt: skip
+    # and the most it can deliver (current limit or the root's end, whichever comes first)
+    voc, res = bat.ocv(socs), bat.resistance(socs)
+    i_top = np.minimum(bat.max_discharge_current_a, voc / (2.0 * res))
+    pb_max = float(np.max(voc * i_top - res * i_top**2))
+    knots = np.concatenate((p_bp / eta, -p_bp * eta, [0.0]))
+    knots = knots[(knots >= lo) & (knots <= hi)]
+    x = np.unique(np.concatenate((np.linspace(lo, hi, samples), knots)))
+    kink = np.isin(x, knots)
+    g = np.array([converter_bus_power(v, p_bp, eta) for v in x])
+    per = x.size + 1
+    out_a = np.empty(st.n * per)
+    out_b = np.empty(st.n * per)
+    rows = np.empty(st.n * per, dtype=np.int64)
+    k = 0
+    for s_ in range(st.n):
+        # where the battery reaches its floor, F has a kink: x = P_sc(P_D - floor)
+        target = st.P_D[s_] - floor
+        x_floor = converter_sc_power(min(max(target, -rated), rated), p_bp, eta)
+        k1 = _stage_envelope(x, g, kink, st.P_D[s_], min(max(x_floor, lo), hi), floor, pb_max,
+                             kappa, eps_w, out_a, out_b, k)  # fmt: skip
+        rows[k:k1] = s_
+        k = k1
+    out = (rows[:k], out_a[:k], out_b[:k])
+    problem._cache[key] = out
+    return out
+
+
 # ----------------------------------------------------------------------------------------------
 # The program
 # ----------------------------------------------------------------------------------------------
@@ -202,7 +367,8 @@ class Relaxation:
     demand, brake capacity, stage durations, initial and terminal SC energy are cvxpy
     Parameters (DPP), so the problem compiles once and is re-solved with new values (mpc)."""
 
-    def __init__(self, problem, n: int, *, parametric: bool = False, terminal: str | None = None):
+    def __init__(self, problem, n: int, *, parametric: bool = False, terminal: str | None = None,
+                 joint: bool = False):  # fmt: skip
         import cvxpy as cp
 
         self.problem = problem
@@ -326,6 +492,12 @@ class Relaxation:
         c_i = problem.current_weight
         if c_i > 0:  # c_I I^2 >= c_I (P_chem / Voc_max)^2
             obj = obj + (c_i * P0 / self.voc_max**2) * (self.h @ cp.square(self.q))
+        self.joint = bool(joint) and not parametric
+        if self.joint:  # P_chem >= the per-stage convexified battery-through-converter cost
+            rows, a_j, b_j = joint_envelope(problem)
+            keep = rows < n
+            rows, a_j, b_j = rows[keep], a_j[keep], b_j[keep]
+            cons.append(self.q[rows] >= cp.multiply(a_j, self.p_sc[rows]) + b_j / P0)
         self.cp_problem = cp.Problem(cp.Minimize(obj), cons)
 
     def set_data(self, p_d, brake_cap, dt, e0, e_term, kappa):
@@ -390,11 +562,12 @@ def terminal_energy(problem) -> float:
     return problem.e_sc_terminal_min - 1e-6 * problem.supercapacitor.energy_max_j
 
 
-def lower_bound(problem, solver: str = "CLARABEL") -> float:
-    """The relaxation's certified lower bound [J] (cached per problem)."""
-    key = ("convex_lower_bound", solver)
+def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
+    """The relaxation's certified lower bound [J] (cached per problem); ``joint`` adds the
+    per-stage joint envelope of battery and converter (tighter, slower: joint_envelope)."""
+    key = ("convex_lower_bound", solver, bool(joint))
     if key not in problem._cache:
-        relax = Relaxation(problem, problem.n)
+        relax = Relaxation(problem, problem.n, joint=joint)
         relax.solve(solver)
         problem._cache[key] = _bound(relax)
         _remember_dual(problem, relax)
@@ -442,7 +615,7 @@ def _track(k, soc, e, e_plan, p_d, dt, plant):
     return internal_power_request((e - e_plan[k + 1]) / dt[k], p_d[k], soc, e, dt[k], plant)
 
 
-def build(problem, *, solver):
+def build(problem, *, solver, joint_envelope):
     import cvxpy as cp
 
     if solver not in cp.installed_solvers():
@@ -451,11 +624,11 @@ def build(problem, *, solver):
             f"{', '.join(cp.installed_solvers())}"
         )
     t0 = time.perf_counter()
-    relax = Relaxation(problem, problem.n)
+    relax = Relaxation(problem, problem.n, joint=joint_envelope)
     t_build = time.perf_counter() - t0
     status, t_solve = relax.solve(solver)
     bound = _bound(relax)
-    problem._cache[("convex_lower_bound", solver)] = bound
+    problem._cache[("convex_lower_bound", solver, bool(joint_envelope))] = bound
     _remember_dual(problem, relax)
     e_plan = relax.e.value * E0
     plan = EnergyTrackingPolicy(
@@ -480,7 +653,12 @@ register(
     knows="route",
     description="full-horizon convex relaxation (cvxpy): a certified lower bound and its plan",
     options={
-        "solver": ("CLARABEL", "cvxpy solver for the cone program (CLARABEL, ECOS, SCS, ...)")
+        "solver": ("CLARABEL", "cvxpy solver for the cone program (CLARABEL, ECOS, SCS, ...)"),
+        "joint_envelope": (
+            True,
+            "add the per-stage convex envelope of the battery's cost through the converter "
+            "(a tighter bound, about 3x the solve time; False: the relaxation alone)",
+        ),
     },
     formulation="convex.md",
 )
