@@ -46,17 +46,35 @@ def main():
     print(f"   total {total:.3f} s = building the cvxpy problem {build:.3f} s + compiling "
           f"{comp:.3f} s + Clarabel {solver:.3f} s (+ interface); {iters} iterations")  # fmt: skip
 
-    print("\n1b. the same with the joint envelope of battery and converter (the default bound)")
-    from emsopt.methods.convex import joint_envelope
+    print("\n1b. the default bound: first pass (the relaxation alone, its plan simulated: an "
+          "upper bound J_ub),\n    the SoC band of trajectories no worse than J_ub, the joint "
+          "envelope on it, the second solve")  # fmt: skip
+    from emsopt.methods.convex import joint_envelope, lower_bound, plan_upper_bound, soc_band
 
-    t0 = time.perf_counter()
-    rows, _, _ = joint_envelope(prob)
-    t_env = time.perf_counter() - t0
+    best = None
+    for _ in range(3):
+        fresh = emsopt.load_scenario("bus-vecto-urban").problem()
+        t0 = time.perf_counter()
+        j_ub = plan_upper_bound(fresh)
+        t_ub = time.perf_counter() - t0
+        s_lo, s_hi = soc_band(fresh, j_ub)
+        rows, _, _ = joint_envelope(fresh, upper_bound_J=j_ub)
+        t_env = time.perf_counter() - t0 - t_ub
+        lb = lower_bound(fresh)
+        total = time.perf_counter() - t0
+        if best is None or total < best[0]:
+            best = (total, t_ub, t_env, total - t_ub - t_env, rows.size, j_ub, lb,
+                    float(np.max(s_hi - s_lo)))  # fmt: skip
+    total, t_ub, t_env, t_solve, lines, j_ub, lb, width = best
+    print(f"   total {total:.3f} s = first pass {t_ub:.3f} s + band and lines {t_env:.3f} s "
+          f"({lines} lines, {lines / prob.n:.1f} per stage) + second solve {t_solve:.3f} s "
+          f"(best of 3)")  # fmt: skip
+    print(f"   J_ub {j_ub / 3.6e6:.4f} kWh, widest SoC band {width:.4f}, bound "
+          f"{lb / 3.6e6:.4f} kWh")  # fmt: skip
     runs = [timed_solve(prob, joint=True) for _ in range(3)]
     total, build, comp, solver, iters = min(runs)
-    print(f"   lines {rows.size} ({rows.size / prob.n:.1f} per stage) in {t_env:.3f} s (first "
-          f"call, compiled kernel loaded); total {total:.3f} s = building {build:.3f} s + "
-          f"compiling {comp:.3f} s + Clarabel {solver:.3f} s; {iters} iterations")  # fmt: skip
+    print(f"   for comparison, the envelope without J_ub (the band bounded from above only): total "
+          f"{total:.3f} s, Clarabel {solver:.3f} s, {iters} iterations")  # fmt: skip
 
     print("\n2. scaling (stages of bus-vecto-urban cut or repeated; terminal condition free)")
     print(f"   {'stages':>7} {'total [s]':>10} {'compile [s]':>12} {'solver [s]':>11} {'iters':>6}")

@@ -139,21 +139,26 @@ def test_analytic_converter_pieces_only_where_their_inverse_form_is_equivalent()
 
 @pytest.mark.parametrize("scenario", ["bus-vecto-urban", "car-udds"])
 def test_the_joint_envelope_lies_below_the_battery_cost_through_the_converter(scenario):
-    from emsopt.methods.convex import battery_kappa, joint_envelope
+    """On a sample 19x denser than the envelope's, at the least R / Voc^2 of each stage's SoC
+    band: every line lies below the least chemical power the battery needs for that P_sc."""
+    from emsopt.methods.convex import joint_envelope, plan_upper_bound, soc_band
     from emsopt.physics import converter_bus_power, converter_sc_power
 
     prob = emsopt.load_scenario(scenario).problem()
-    rows, a, b = joint_envelope(prob)
+    j_ub = plan_upper_bound(prob)
+    rows, a, b = joint_envelope(prob, upper_bound_J=j_ub)
+    s_lo, s_hi = soc_band(prob, j_ub)
     bat = prob.battery
     p_bp, eta, rated = prob.powertrain.converter.kernel_args()
-    kappa, _ = battery_kappa(bat, bat.soc_min, bat.soc_max)
     lo, hi = converter_sc_power(-rated, p_bp, eta), converter_sc_power(rated, p_bp, eta)
-    x = np.linspace(lo, hi, 30011)  # 19x denser than the envelope's samples, other points
+    x = np.linspace(lo, hi, 30011)  # other points than the envelope's own samples
     g = np.array([converter_bus_power(v, p_bp, eta) for v in x])
     socs = np.linspace(bat.soc_min, bat.soc_max, 201)
     i_c = bat.max_charge_current_a
     floor = np.min(-i_c * bat.ocv(socs) - bat.resistance(socs) * i_c**2)
     for k in range(0, prob.n, max(1, prob.n // 60)):
+        band = np.linspace(s_lo[k], s_hi[k], 41)
+        kappa = float(np.min(bat.resistance(band) / bat.ocv(band) ** 2))
         p_b = np.maximum(prob.stages.P_D[k] - g, floor)
         d = 1.0 - 4.0 * kappa * p_b
         ok = d >= 0
@@ -163,8 +168,70 @@ def test_the_joint_envelope_lies_below_the_battery_cost_through_the_converter(sc
         assert np.all(env <= chem + 1e-6), (k, float(np.max(env - chem)))
 
 
+@pytest.mark.parametrize("scenario", emsopt.bundled_scenarios())
+def test_every_trajectory_lies_in_its_soc_band_and_above_the_joint_envelope(scenario):
+    """soc_band(problem, J) must contain every feasible trajectory whose objective is at most J:
+    each method's own trajectory in the band of its own objective, every one in the band
+    without an upper bound; and along every trajectory no worse than the first pass's plan,
+    P_chem >= the joint envelope's lines at the simulated P_sc."""
+    from emsopt.methods.convex import joint_envelope, plan_upper_bound, soc_band
+
+    prob, comp = bound_and_results(scenario)
+    wide = soc_band(prob)
+    j_ub = plan_upper_bound(prob)
+    rows, a, b = joint_envelope(prob, upper_bound_J=j_ub)
+    checked = 0
+    for r in comp.results:
+        if not r.feasible:
+            continue
+        soc = r.soc[:-1]
+        for s_lo, s_hi in (soc_band(prob, r.objective_J), wide):
+            assert np.all(soc >= s_lo - 1e-12) and np.all(soc <= s_hi + 1e-12), r.method
+        if r.objective_J <= j_ub:
+            env = a * r["P_sc"][rows] + b
+            assert np.all(env <= r["P_chem"][rows] + 1e-6), r.method
+            checked += 1
+    assert checked >= 2  # at least dp and the convex plan
+
+
+def test_the_soc_band_narrows_with_the_upper_bound():
+    from emsopt.methods.convex import plan_upper_bound, soc_band
+
+    prob = emsopt.load_scenario("bus-vecto-urban").problem()
+    j_ub = plan_upper_bound(prob)
+    s_lo, s_hi = soc_band(prob, j_ub)
+    w_lo, w_hi = soc_band(prob)
+    assert np.all(s_lo >= w_lo) and np.all(s_hi <= w_hi)
+    assert s_lo[0] == s_hi[0] == prob.soc_batt_initial
+    # a 75 kWh pack, 2.8 kWh of losses and a 0.8 kWh SC window: a band of a few % SoC
+    assert float(np.max(s_hi - s_lo)) < 0.08
+    assert np.all(w_lo[1:] == prob.battery.soc_min)  # no upper bound: nothing keeps the SoC up
+
+
+def test_chem_floor_against_a_hand_calculation():
+    from emsopt.methods.convex import _chem_floor
+
+    # 1 kWh over 100 s at kappa 5e-7 / W: z - 5e-7 z^2 / 100 = 3.6e6 -> the smaller root
+    z = float(_chem_floor(3.6e6, 100.0, 5e-7))
+    assert z - 5e-7 * z**2 / 100.0 == pytest.approx(3.6e6, rel=1e-12)
+    assert 3.6e6 < z < 2 * 3.6e6
+    assert float(_chem_floor(-1e6, 100.0, 5e-7)) == -1e6  # charging: only z >= w
+    assert float(_chem_floor(1e12, 1.0, 5e-7)) == 1e12  # no real root: only z >= w
+
+
 def test_the_joint_envelope_tightens_the_bound_on_vecto():
     prob = emsopt.load_scenario("bus-vecto-urban").problem()
     plain = lower_bound(prob, joint=False)
     joint = lower_bound(prob)
-    assert joint > plain * (1 + 5e-4)  # 0.11 % measured
+    assert joint > plain * (1 + 7e-4)  # 0.13 % measured
+
+
+@pytest.mark.parametrize("scenario", ["bus-vecto-urban", "car-wltc"])
+def test_issue_6_targets_nlp_within_0_05_and_ecms_within_0_5_pct_of_the_bound(scenario):
+    """The certified bound puts numbers on both: the NLP of the exact plant within 0.05 % of
+    it, ECMS shooting within 0.5 %, both meeting the terminal condition in the plant."""
+    prob, comp = bound_and_results(scenario)
+    for method, target in (("nlp", 0.05), ("ecms", 0.5)):
+        r = comp[method]
+        assert r.status == "ok" and r.terminal_ok, (method, r.status)
+        assert 0.0 <= r.gap_pct < target, (method, r.gap_pct)

@@ -16,9 +16,14 @@ direction that lets the relaxed system waste power:
   window (P_B = P_chem - (R / Voc^2) P_chem^2 exactly at any SoC); P_chem >= -Voc_max I_chg.
 * Balance: P_B = P_D - P_cv + P_brake with 0 <= P_brake <= the stage's brake capacity.
 
-Every plant trajectory is feasible for the relaxation with the same or a larger objective, so
-its optimum (less the solver's gap tolerance) is a lower bound on the simulated objective of
-every feasible policy. All constraints are vectorised over the stages (one cone per family).
+* Joint envelope (default): P_chem >= per-stage lines below the battery's cost through the
+  converter's exact map, at the least R / Voc^2 of the stage's battery SoC band; the band holds
+  for every trajectory no worse than a first pass's simulated plan (soc_band).
+
+Every plant trajectory (no worse than that plan, for the envelope) is feasible for the
+relaxation with the same or a larger objective, so its optimum (less the solver's gap
+tolerance) is a lower bound on the optimum, hence on the simulated objective of every feasible
+policy. All constraints are vectorised over the stages (one cone per family).
 """
 
 from __future__ import annotations
@@ -194,6 +199,88 @@ def battery_energy_majorant(battery, soc0: float, points: int = 400):
     return a, b, float(phi[-1])
 
 
+def _chem_floor(w, duration, kappa):
+    """The least chemical energy [J] that delivers terminal energy w [J] over ``duration`` [s]
+    at loss coefficient >= kappa [1/W]: z - kappa z^2 / T >= w (Cauchy-Schwarz on the loss
+    sum kappa P_chem^2 dt >= kappa z^2 / T) gives z >= 2 w / (1 + sqrt(1 - 4 kappa w / T)),
+    elementwise; w itself where w <= 0 or the root is not real (z >= w always holds)."""
+    w = np.asarray(w, dtype=float)
+    t = np.maximum(np.asarray(duration, dtype=float), 1e-12)
+    d = 1.0 - 4.0 * kappa * np.maximum(w, 0.0) / t
+    ok = (w > 0.0) & (d >= 0.0)
+    return np.where(ok, 2.0 * w / (1.0 + np.sqrt(np.maximum(d, 0.0))), w)
+
+
+def soc_band(problem, upper_bound_J: float = np.inf, passes: int = 3):
+    """(s_lo, s_hi): bounds on the battery SoC at the start of every stage (arrays of length N)
+    that hold for every feasible plant trajectory whose objective is at most upper_bound_J
+    (the objective of a known feasible trajectory; np.inf: no such restriction, and a wider
+    band). formulations/convex.md section 2c.
+
+    Why: with Phi(s) = Q integral_s^{s0} Voc and z_k the chemical energy drawn before stage
+    k, Phi(s_k) <= z_k <= Phi(s_k) + delta (the plant takes Voc at the stage start: each step
+    adds Q integral (Voc(s_j) - Voc) ds over the step, >= 0 as Voc rises, <= L_j I_j^2 dt_j^2
+    / (2 Q) with L_j the steepest Voc slope on the step). z_k is pinned by the route: the SC
+    gives the bus at most E_0 - E_lo before stage k and takes at most E_up - E_N after it,
+    P_chem >= P_B and the loss is at least kappa z^2 / T (_chem_floor), and z_N <= J <=
+    upper_bound_J. delta is bounded by the loss budget J_ub - W_B,N spread over the stages
+    where it weighs most (a knapsack, largest L_j dt_j first, I_j <= the current limit).
+    Each pass takes the slopes L_j on the previous pass's band. The inverse of Phi is rounded
+    outward to a fine grid. None of this is an approximation: every plant trajectory with
+    J <= upper_bound_J lies inside the band. Full window where Voc does not rise with SoC."""
+    bat, st, sc = problem.battery, problem.stages, problem.supercapacitor
+    n, lo, hi = st.n, bat.soc_min, bat.soc_max
+    s0 = float(problem.soc_batt_initial)
+    s_lo, s_hi = np.full(n, lo), np.full(n, hi)
+    s_lo[0] = s_hi[0] = s0
+    bp, voc_t = bat.soc_breakpoints, bat.ocv_table_v
+    if np.any(np.diff(voc_t) < 0) or n < 2:
+        return s_lo, s_hi
+    q = bat.capacity_as
+    inner = bp[(bp > lo) & (bp < hi)]
+    grid = np.unique(np.concatenate((np.linspace(lo, hi, 4001), inner, [s0])))
+    v = bat.ocv(grid)
+    cum = np.concatenate(([0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(grid))))
+    phi = q * (cum[int(np.searchsorted(grid, s0))] - cum)  # exact on the grid, decreasing
+    kappa, _ = battery_kappa(bat, lo, hi)
+    r_min = float(np.min(bat.resistance(np.concatenate((grid[[0, -1]], inner)))))
+    tol_e = 1e-6 * sc.energy_max_j  # the plant's own tolerance on the SC's energy
+    e0, e_lo = problem.e_sc_initial, sc.energy_min_j - tol_e
+    e_up, e_t = max(sc.energy_upper_j, sc.energy_max_j) + tol_e, terminal_energy(problem)
+    w_d = np.concatenate(([0.0], np.cumsum(st.P_D * st.dt)))  # demand before stage k [J]
+    t = np.concatenate(([0.0], np.cumsum(st.dt)))
+    z_lo = _chem_floor(w_d[:n] - (e0 - e_lo), t[:n], kappa)
+    z_up = np.full(n, np.inf)
+    budget = np.inf  # sum_j I_j^2 dt_j [A^2 s]
+    if np.isfinite(upper_bound_J):
+        tail = _chem_floor(w_d[n] - w_d[:n] - (e_up - e_t), t[n] - t[:n], kappa)
+        z_up = upper_bound_J - tail
+        budget = max(upper_bound_J - (w_d[n] - (e0 - e_t)), 0.0) / r_min
+    i_max = max(bat.max_discharge_current_a, bat.max_charge_current_a)
+    slopes = np.diff(voc_t) / np.diff(bp)
+    for _ in range(passes):
+        # steepest Voc slope on each step's SoC range (between the bands of k and k + 1)
+        a = np.minimum(s_lo, np.append(s_lo[1:], lo))
+        b = np.maximum(s_hi, np.append(s_hi[1:], hi))
+        over = (bp[:-1][None, :] < b[:, None]) & (bp[1:][None, :] > a[:, None])
+        lip = np.max(np.where(over, slopes[None, :], 0.0), axis=1)
+        weight = lip * st.dt  # delta = (1 / 2Q) sum_j weight_j (I_j^2 dt_j)
+        cap = i_max**2 * st.dt
+        order = np.argsort(-weight)
+        room = np.clip(budget - np.concatenate(([0.0], np.cumsum(cap[order])[:-1])), 0.0, None)
+        delta = float(np.sum(weight[order] * np.minimum(cap[order], room))) / (2.0 * q)
+        # s_k >= Phi^-1(z_up): the largest grid SoC with Phi >= z_up (outward rounding)
+        i_lo = np.searchsorted(-phi, -z_up, side="right") - 1
+        new_lo = np.where(i_lo >= 0, grid[np.clip(i_lo, 0, grid.size - 1)], lo)
+        # s_k <= Phi^-1(z_lo - delta): the smallest grid SoC with Phi <= z_lo - delta
+        i_hi = np.searchsorted(-phi, -(z_lo - delta), side="left")
+        new_hi = np.where(i_hi < grid.size, grid[np.clip(i_hi, 0, grid.size - 1)], hi)
+        new_lo[0] = new_hi[0] = s0
+        s_lo, s_hi = np.maximum(s_lo, new_lo), np.minimum(s_hi, new_hi)
+        s_hi = np.maximum(s_hi, s_lo)  # empty only if no trajectory has J <= the upper bound
+    return s_lo, s_hi
+
+
 @njit(cache=True)
 def _stage_envelope(x, g, kink, p_d, x_floor, floor, pb_max, kappa, eps, out_a, out_b, start):
     """One stage's lines (written from ``start``; returns the next free index) of a convex
@@ -229,6 +316,8 @@ def _stage_envelope(x, g, kink, p_d, x_floor, floor, pb_max, kappa, eps, out_a, 
         fs[n] = 2.0 * pb / (1.0 + d**0.5)
         kk[n] = ki
         n += 1
+    if n == 0:  # no sample the battery can serve: no line (the problem's own check refuses it)
+        return start
     # lower convex hull (monotone chain)
     hull = np.empty(n, dtype=np.int64)
     h = 0
@@ -310,14 +399,16 @@ def _stage_envelope(x, g, kink, p_d, x_floor, floor, pb_max, kappa, eps, out_a, 
     return k
 
 
-def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0):
+def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
+                   upper_bound_J: float = np.inf):  # fmt: skip
     """Per-stage lines (rows, a [-], b [W]) with P_chem,k >= a P_sc,k + b for every plant
-    trajectory: the battery's chemical power as a function of the SC terminal power through the
-    converter's exact map and the battery's loss at the window's least R / Voc^2, convexified
-    per stage. It charges the relaxation for what mixing operating points costs the battery,
-    where the converter's hull alone lets the relaxation time-share along chords for free
-    (formulations/convex.md section 2b). Cached per problem."""
-    key = ("joint_envelope", samples, eps_w)
+    trajectory with objective <= upper_bound_J: the battery's chemical power as a function of
+    the SC terminal power through the converter's exact map and the battery's loss at the least
+    R / Voc^2 over the stage's SoC band (soc_band; the whole window where upper_bound_J is
+    infinite), convexified per stage. It charges the relaxation for what mixing operating
+    points costs the battery, where the converter's hull alone lets the relaxation time-share
+    along chords for free (formulations/convex.md sections 2b, 2c). Cached per problem."""
+    key = ("joint_envelope", samples, eps_w, float(upper_bound_J))
     if key in problem._cache:
         return problem._cache[key]
     bat, st = problem.battery, problem.stages
@@ -325,7 +416,8 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0):
     p_bp, eta, rated = conv.kernel_args()
     lo = converter_sc_power(-rated, p_bp, eta)
     hi = converter_sc_power(rated, p_bp, eta)
-    kappa, _ = battery_kappa(bat, bat.soc_min, bat.soc_max)
+    s_lo, s_hi = soc_band(problem, upper_bound_J)
+    kappas = np.array([battery_kappa(bat, a, b)[0] for a, b in zip(s_lo, s_hi)])
     socs = np.unique(np.concatenate((np.linspace(bat.soc_min, bat.soc_max, 201),
                                      bat.soc_breakpoints)))  # fmt: skip
     socs = socs[(socs >= bat.soc_min) & (socs <= bat.soc_max)]
@@ -351,7 +443,7 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0):
         target = st.P_D[s_] - floor
         x_floor = converter_sc_power(min(max(target, -rated), rated), p_bp, eta)
         k1 = _stage_envelope(x, g, kink, st.P_D[s_], min(max(x_floor, lo), hi), floor, pb_max,
-                             kappa, eps_w, out_a, out_b, k)  # fmt: skip
+                             kappas[s_], eps_w, out_a, out_b, k)  # fmt: skip
         rows[k:k1] = s_
         k = k1
     out = (rows[:k], out_a[:k], out_b[:k])
@@ -368,7 +460,7 @@ class Relaxation:
     Parameters (DPP), so the problem compiles once and is re-solved with new values (mpc)."""
 
     def __init__(self, problem, n: int, *, parametric: bool = False, terminal: str | None = None,
-                 joint: bool = False):  # fmt: skip
+                 joint: bool = False, upper_bound_J: float = np.inf):  # fmt: skip
         import cvxpy as cp
 
         self.problem = problem
@@ -494,7 +586,7 @@ class Relaxation:
             obj = obj + (c_i * P0 / self.voc_max**2) * (self.h @ cp.square(self.q))
         self.joint = bool(joint) and not parametric
         if self.joint:  # P_chem >= the per-stage convexified battery-through-converter cost
-            rows, a_j, b_j = joint_envelope(problem)
+            rows, a_j, b_j = joint_envelope(problem, upper_bound_J=upper_bound_J)
             keep = rows < n
             rows, a_j, b_j = rows[keep], a_j[keep], b_j[keep]
             cons.append(self.q[rows] >= cp.multiply(a_j, self.p_sc[rows]) + b_j / P0)
@@ -563,15 +655,41 @@ def terminal_energy(problem) -> float:
 
 
 def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
-    """The relaxation's certified lower bound [J] (cached per problem); ``joint`` adds the
-    per-stage joint envelope of battery and converter (tighter, slower: joint_envelope)."""
+    """The relaxation's certified lower bound [J] on the objective of every feasible policy
+    (cached per problem); ``joint`` adds the per-stage joint envelope of battery and converter
+    on the SoC band of the trajectories no worse than the plain relaxation's simulated plan
+    (tighter, slower: joint_envelope, soc_band, plan_upper_bound)."""
     key = ("convex_lower_bound", solver, bool(joint))
     if key not in problem._cache:
-        relax = Relaxation(problem, problem.n, joint=joint)
+        j_ub = plan_upper_bound(problem, solver) if joint else np.inf
+        relax = Relaxation(problem, problem.n, joint=joint, upper_bound_J=j_ub)
         relax.solve(solver)
         problem._cache[key] = _bound(relax)
         _remember_dual(problem, relax)
     return problem._cache[key]
+
+
+def plan_upper_bound(problem, solver: str = "CLARABEL") -> float:
+    """The simulated objective [J] of the plan of the relaxation without the joint envelope:
+    a feasible plant trajectory, so the optimum is no larger (np.inf when the plan is not
+    feasible). soc_band restricts the joint envelope to trajectories no worse than it. Cached
+    per problem; also caches that relaxation's bound."""
+    key = ("convex_upper_bound", solver)
+    if key not in problem._cache:
+        from ..simulate import simulate
+
+        relax = Relaxation(problem, problem.n, joint=False)
+        relax.solve(solver)
+        problem._cache.setdefault(("convex_lower_bound", solver, False), _bound(relax))
+        res = simulate(problem, _tracking_plan(problem, relax), method="convex")
+        problem._cache[key] = res.objective_J if res.feasible else np.inf
+    return problem._cache[key]
+
+
+def _tracking_plan(problem, relax):
+    return EnergyTrackingPolicy(
+        relax.e.value * E0, problem.e_sc_terminal_min + 1e-9 * problem.supercapacitor.energy_max_j
+    )
 
 
 def _remember_dual(problem, relax) -> None:
@@ -624,19 +742,19 @@ def build(problem, *, solver, joint_envelope):
             f"{', '.join(cp.installed_solvers())}"
         )
     t0 = time.perf_counter()
-    relax = Relaxation(problem, problem.n, joint=joint_envelope)
-    t_build = time.perf_counter() - t0
+    j_ub = plan_upper_bound(problem, solver) if joint_envelope else np.inf
+    t_ub = time.perf_counter() - t0
+    relax = Relaxation(problem, problem.n, joint=joint_envelope, upper_bound_J=j_ub)
+    t_build = time.perf_counter() - t0 - t_ub
     status, t_solve = relax.solve(solver)
     bound = _bound(relax)
     problem._cache[("convex_lower_bound", solver, bool(joint_envelope))] = bound
     _remember_dual(problem, relax)
-    e_plan = relax.e.value * E0
-    plan = EnergyTrackingPolicy(
-        e_plan, problem.e_sc_terminal_min + 1e-9 * problem.supercapacitor.energy_max_j
-    )
+    plan = _tracking_plan(problem, relax)
     plan.predicted_objective_J = bound
     plan.info = {
         "solver": solver, "status": status, "build_s": t_build, "solve_s": t_solve,
+        "first_pass_s": t_ub, "upper_bound_J": j_ub,
         "solver_s": relax.cp_problem.solver_stats.solve_time,
         "iterations": relax.cp_problem.solver_stats.num_iters,
         "slack": relax.slack(), "kappa_per_W": relax.kappa, "voc_max_V": relax.voc_max,
@@ -656,8 +774,9 @@ register(
         "solver": ("CLARABEL", "cvxpy solver for the cone program (CLARABEL, ECOS, SCS, ...)"),
         "joint_envelope": (
             True,
-            "add the per-stage convex envelope of the battery's cost through the converter "
-            "(a tighter bound, about 3x the solve time; False: the relaxation alone)",
+            "add the per-stage convex envelope of the battery's cost through the converter on "
+            "each stage's battery SoC band (a tighter bound after a first pass, about 4x the "
+            "time; False: the relaxation alone)",
         ),
     },
     formulation="convex.md",
