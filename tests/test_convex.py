@@ -235,3 +235,24 @@ def test_issue_6_targets_nlp_within_0_05_and_ecms_within_0_5_pct_of_the_bound(sc
         r = comp[method]
         assert r.status == "ok" and r.terminal_ok, (method, r.status)
         assert 0.0 <= r.gap_pct < target, (method, r.gap_pct)
+
+
+@pytest.mark.parametrize("name", ["bus", "car"])
+@pytest.mark.parametrize("scale_r", [1.0, 4.0])  # x4: the root Voc / 2R binds below I_max
+def test_battery_power_max_bounds_what_the_battery_delivers(name, scale_r):
+    import dataclasses
+
+    from emsopt.methods.convex import battery_power_max
+
+    bat = emsopt.load_parameter_set(name).to_powertrain().battery
+    bat = dataclasses.replace(bat, cell_resistance_ohm=bat.cell_resistance_ohm * scale_r)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        a, b = np.sort(rng.uniform(bat.soc_min, bat.soc_max, 2))
+        s = np.linspace(a, b, 20001)
+        v, r = bat.ocv(s), bat.resistance(s)
+        i = np.minimum(bat.max_discharge_current_a, v / (2 * r))
+        true = float(np.max(v * i - r * i**2))
+        bound = battery_power_max(bat, a, b)
+        assert true <= bound * (1 + 1e-12)
+        assert bound <= true * 1.02  # a corner bound, not a loose one

@@ -156,6 +156,29 @@ def battery_kappa(battery, soc_lo: float, soc_hi: float):
     return float(kappa), float(v.max())
 
 
+def battery_power_max(battery, soc_lo: float, soc_hi: float) -> float:
+    """An upper bound [W] on the terminal power the battery can deliver at any SoC in
+    [soc_lo, soc_hi], per table piece (R, Voc linear in SoC): where the current limit binds on
+    the whole piece (I_max <= Voc / (2 R) at both ends: Voc / R is linear-fractional, so
+    monotone on the piece) the power Voc I_max - R I_max^2 is linear in SoC and its larger end
+    value is exact; elsewhere the root's Voc^2 / (4 R) by the corner bound
+    Voc_max^2 / (4 R_min)."""
+    bp = battery.soc_breakpoints
+    pts = np.unique(np.clip(np.concatenate(([soc_lo, soc_hi], bp)), soc_lo, soc_hi))
+    r, v = battery.resistance(pts), battery.ocv(pts)
+    i_max = battery.max_discharge_current_a
+    if pts.size == 1:
+        r, v = np.repeat(r, 2), np.repeat(v, 2)
+    best = -np.inf
+    for m in range(max(pts.size - 1, 1)):
+        ends = v[m : m + 2] * i_max - r[m : m + 2] * i_max**2
+        if i_max <= min(v[m] / (2.0 * r[m]), v[m + 1] / (2.0 * r[m + 1])):
+            best = max(best, float(ends.max()))
+        else:
+            best = max(best, max(v[m], v[m + 1]) ** 2 / (4.0 * min(r[m], r[m + 1])))
+    return float(best)
+
+
 def battery_energy_majorant(battery, soc0: float, points: int = 400):
     """Lines (a_m, b_m) with t(z) = min_m (a_m z + b_m) >= the largest Voc^2 / R [W] the battery
     can have once its chemical energy drawn since the start is z [J].
@@ -290,7 +313,7 @@ def _stage_envelope(x, g, kink, p_d, x_floor, floor, pb_max, kappa, eps, out_a, 
     kinks ``kink`` and the floor's kink x_floor among them), thinned to the hull's own lines
     while every hull vertex stays within ``eps`` [W], lowered by a curvature margin for what
     lies between samples. Samples where the battery would deliver more than pb_max, the most
-    it can anywhere in its window, are left out (no plant trajectory goes there; near the
+    it can anywhere in the stage's SoC band, are left out (no plant trajectory goes there; near the
     root's end F's curvature is unbounded)."""
     m = x.size
     xs = np.empty(m + 1)
@@ -424,10 +447,8 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
     # the least battery power the plant allows anywhere in the window (charge limit)
     floor = float(np.min(-bat.max_charge_current_a * bat.ocv(socs)
                          - bat.resistance(socs) * bat.max_charge_current_a**2))  # fmt: skip
-    # and the most it can deliver (current limit or the root's end, whichever comes first)
-    voc, res = bat.ocv(socs), bat.resistance(socs)
-    i_top = np.minimum(bat.max_discharge_current_a, voc / (2.0 * res))
-    pb_max = float(np.max(voc * i_top - res * i_top**2))
+    # and the most it can deliver on the stage's band (current limit or the root's end)
+    pb_max = np.array([battery_power_max(bat, a, b) for a, b in zip(s_lo, s_hi)])
     knots = np.concatenate((p_bp / eta, -p_bp * eta, [0.0]))
     knots = knots[(knots >= lo) & (knots <= hi)]
     x = np.unique(np.concatenate((np.linspace(lo, hi, samples), knots)))
@@ -442,8 +463,8 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
         # where the battery reaches its floor, F has a kink: x = P_sc(P_D - floor)
         target = st.P_D[s_] - floor
         x_floor = converter_sc_power(min(max(target, -rated), rated), p_bp, eta)
-        k1 = _stage_envelope(x, g, kink, st.P_D[s_], min(max(x_floor, lo), hi), floor, pb_max,
-                             kappas[s_], eps_w, out_a, out_b, k)  # fmt: skip
+        k1 = _stage_envelope(x, g, kink, st.P_D[s_], min(max(x_floor, lo), hi), floor,
+                             pb_max[s_], kappas[s_], eps_w, out_a, out_b, k)  # fmt: skip
         rows[k:k1] = s_
         k = k1
     out = (rows[:k], out_a[:k], out_b[:k])
