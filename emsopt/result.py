@@ -19,6 +19,14 @@ METRIC_FIELDS = (
 )  # fmt: skip
 
 
+def gap_pct(objective_J: float | None, bound_J: float | None) -> float | None:
+    """(J - LB) / |LB| * 100 [%]: how far an objective is above a certified lower bound (None
+    without a bound, or with a zero one)."""
+    if objective_J is None or bound_J is None or bound_J == 0:
+        return None
+    return (objective_J - bound_J) / abs(bound_J) * 100.0
+
+
 @dataclass
 class Result:
     """One method's run through the plant.
@@ -119,10 +127,8 @@ class Result:
         d_soc = float(self.soc[0] - self.soc[-1])
         ref = self.reference_soc_delta
         improvement = None if ref in (None, 0) else (ref - d_soc) / ref * 100.0
-        gap = None
         bound = self.lower_bound_J if self.lower_bound_J is not None else self.bound_J
-        if bound is not None and bound != 0:
-            gap = (objective - bound) / abs(bound) * 100.0
+        gap = gap_pct(objective, bound)
         viol = self.violations
         m = {
             "method": self.method,

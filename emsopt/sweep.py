@@ -12,7 +12,9 @@ cell: a failed cell is recorded and the sweep goes on).
 Nothing is lost when a run is stopped: each finished cell is appended to the table at once (one
 ``write`` of a whole line, flushed); a rerun with the same output reads the table, skips the
 cells already in it (failed ones too, unless ``retry_failed``) and appends the rest. A line a
-kill cut short is dropped on resume.
+kill cut short is dropped on resume. Each problem's bound is a task of its own, run once and
+ahead of its cells; a cell that finishes before its bound waits for it in the client (on a
+stop, such a row is not written, and its cell runs again on resume).
 
 The cells run on ``dask.distributed``: a local cluster of ``workers`` processes by default (one
 thread each, numba limited to ``threads_per_worker`` threads), or an existing cluster given by
@@ -180,18 +182,37 @@ def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1) -> dict:
     if bound and lb is None:
         key = (cell.scenario, cell.overrides)
         if key not in _BOUNDS:
-            try:
-                from .methods.convex import lower_bound
-
-                _BOUNDS[key] = (lower_bound(problem), "")
-            except (EmsoptError, ArithmeticError, ValueError, RuntimeError) as exc:
-                _BOUNDS[key] = (None, f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+            _BOUNDS[key] = problem_bound(cell.scenario, cell.overrides, problem)
         lb, row["bound_error"] = _BOUNDS[key]
         if lb is not None:
             result.set_gap_reference(lb)
     row.update({k: v for k, v in result.to_dict().items() if k != "method"})
     row["bound_J"] = lb
     row["cell_wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def problem_bound(scenario: str, overrides: tuple, problem=None) -> tuple:
+    """(bound [J] or None, error text) of one cell problem: the convex relaxation's certified
+    bound. In a sweep it is a task of its own, once per problem, ahead of the cells."""
+    try:
+        if problem is None:
+            from .scenario import load_scenario
+
+            problem = load_scenario(scenario, dict(overrides)).problem()
+        from .methods.convex import lower_bound
+
+        return lower_bound(problem), ""
+    except (EmsoptError, ArithmeticError, ValueError, RuntimeError) as exc:
+        return None, f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+
+
+def _with_bound(row: dict, bound: tuple) -> dict:
+    """A cell's row (run without the bound) completed with its problem's bound and gap."""
+    from .result import gap_pct
+
+    row["bound_J"], row["bound_error"] = bound
+    row["gap_pct"] = gap_pct(row.get("objective_J"), bound[0])
     return row
 
 
@@ -342,19 +363,44 @@ def _run_on_dask(cells, table, scheduler, workers, threads, bound, bar):
                                dashboard_address=None, silence_logs=40)  # fmt: skip
         client = Client(cluster)
     try:
-        futures = {client.submit(run_cell, c, bound, threads, key=f"cell-{c.cell_id}"): c
+        # each problem's bound once, as a task of its own ahead of the cells (a worker that
+        # computed it per cell would repeat it on every worker its cells land on); a cell's
+        # row waits for its problem's bound only if it finishes first
+        keys = dict.fromkeys((c.scenario, c.overrides) for c in cells) if bound else {}
+        bounds_of = {client.submit(problem_bound, *k, priority=10, pure=False): k for k in keys}
+        futures = {client.submit(run_cell, c, False, threads, key=f"cell-{c.cell_id}"): c
                    for c in cells}  # fmt: skip
-        for fut in as_completed(list(futures)):
+        known, waiting = {}, {k: [] for k in keys}
+
+        def finish(row):
+            table.append(row)
+            bar.update(row)
+
+        for fut in as_completed([*bounds_of, *futures]):
+            if fut in bounds_of:
+                key = bounds_of[fut]
+                try:
+                    known[key] = fut.result()
+                except Exception as exc:  # a worker died
+                    known[key] = (None, f"{WORKER_FAILURE}{type(exc).__name__}: {exc}")
+                for row in waiting.pop(key):
+                    finish(_with_bound(row, known[key]))
+                continue
+            cell = futures[fut]
             try:
                 row = fut.result()
             except Exception as exc:  # a worker died or the task raised something unexpected
-                cell = futures[fut]
                 row = {"cell_id": cell.cell_id, "scenario": cell.scenario, "method": cell.method,
                        **cell.parameters(), "status": "error",
                        "error": f"{WORKER_FAILURE}{type(exc).__name__}: "
                                 f"{' '.join(str(exc).split())}"}  # fmt: skip
-            table.append(row)
-            bar.update(row)
+            key = (cell.scenario, cell.overrides)
+            if not bound or row.get("error") or row.get("bound_J") is not None:
+                finish(row)  # no bound wanted, a failed cell, or the relaxation's own bound
+            elif key in known:
+                finish(_with_bound(row, known[key]))
+            else:
+                waiting[key].append(row)
     finally:
         client.close()
         if cluster is not None:

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -73,6 +74,10 @@ def test_sweep_killed_midway_resumes_on_two_workers(tmp_path):
     kept = raw.set_index("cell_id").loc[first["cell_id"], "worker"]
     assert list(kept) == list(first["worker"])  # the first run's rows are untouched
     assert (df["gap_pct"] >= -1e-4).all()
+    # one bound per problem (a task of its own), every row's gap measured against it
+    assert df.groupby(["route.laps", "soc_batt_initial"])["bound_J"].nunique().eq(1).all()
+    gap = (df["objective_J"] - df["bound_J"]) / df["bound_J"].abs() * 100
+    np.testing.assert_allclose(df["gap_pct"], gap, rtol=1e-9)
 
 
 def test_failed_cells_are_recorded_and_retried_on_request(tmp_path):
@@ -105,8 +110,6 @@ def test_sweep_on_an_existing_cluster_by_its_scheduler_address(tmp_path):
 
 
 def test_cell_ids_are_stable_and_values_are_checked_before_any_cell_runs():
-    import numpy as np
-
     a = grid_cells(["bus-sort2"], ["aecms", "mpc"],
                    {"soc_batt_initial": [0.9, 0.7], "mpc.horizon": [10, 20]})  # fmt: skip
     b = grid_cells(["bus-sort2"], ["mpc", "aecms"],
