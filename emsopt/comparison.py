@@ -227,7 +227,7 @@ def fill_gaps(problem, results) -> float | None:
     from .methods.convex import lower_bound
 
     own = [r.lower_bound_J for r in results if r.lower_bound_J is not None]
-    lb = own[0] if own else lower_bound(problem)
+    lb = max(own) if own else lower_bound(problem)  # every one is valid: the tightest
     for r in results:
         if r.lower_bound_J is None:
             r.set_gap_reference(lb)

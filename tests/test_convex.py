@@ -256,3 +256,18 @@ def test_battery_power_max_bounds_what_the_battery_delivers(name, scale_r):
         bound = battery_power_max(bat, a, b)
         assert true <= bound * (1 + 1e-12)
         assert bound <= true * 1.02  # a corner bound, not a loose one
+
+
+def test_gaps_are_measured_against_the_tightest_bound_of_the_compared_runs():
+    from emsopt.comparison import fill_gaps
+
+    prob = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    loose = emsopt.solve(prob, "convex", joint_envelope=False)
+    tight = emsopt.solve(prob, "convex")
+    other = emsopt.solve(prob, "battery_only")
+    assert tight.lower_bound_J > loose.lower_bound_J
+    assert fill_gaps(prob, [loose, tight, other]) == tight.lower_bound_J
+    assert other.bound_J == tight.lower_bound_J
+    assert other.gap_pct == pytest.approx(
+        (other.objective_J - tight.lower_bound_J) / tight.lower_bound_J * 100, rel=1e-12
+    )
