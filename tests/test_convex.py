@@ -86,6 +86,9 @@ def test_convex_plan_and_dp_against_the_bound_on_vecto():
     slack = cv.info["slack"]
     assert set(slack) >= {"sc_W", "converter_W", "battery_W"}
     assert cv.info["status"] == "optimal"
+    # the first pass's plan is a feasible trajectory, so its objective is above the bound
+    assert cv.info["upper_bound_J"] >= cv.lower_bound_J
+    assert 0.0 < cv.info["soc_band_width_max"] < 0.08
     assert comp["dp"].gap_pct < 0.5  # 201 points; see BENCHMARKS.md for 1001
 
 

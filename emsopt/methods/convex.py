@@ -773,9 +773,13 @@ def build(problem, *, solver, joint_envelope):
     _remember_dual(problem, relax)
     plan = _tracking_plan(problem, relax)
     plan.predicted_objective_J = bound
+    band_width = None
+    if joint_envelope:
+        s_lo, s_hi = soc_band(problem, j_ub)
+        band_width = float(np.max(s_hi - s_lo))
     plan.info = {
         "solver": solver, "status": status, "build_s": t_build, "solve_s": t_solve,
-        "first_pass_s": t_ub, "upper_bound_J": j_ub,
+        "first_pass_s": t_ub, "upper_bound_J": j_ub, "soc_band_width_max": band_width,
         "solver_s": relax.cp_problem.solver_stats.solve_time,
         "iterations": relax.cp_problem.solver_stats.num_iters,
         "slack": relax.slack(), "kappa_per_W": relax.kappa, "voc_max_V": relax.voc_max,
