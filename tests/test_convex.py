@@ -4,6 +4,8 @@ on every bundled scenario, its plan, and its errors."""
 import numpy as np
 import pytest
 from conftest import unreachable_full_sc_problem
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import emsopt
 from emsopt.errors import InfeasibleProblemError, InvalidParameterError
@@ -274,3 +276,30 @@ def test_gaps_are_measured_against_the_tightest_bound_of_the_compared_runs():
     assert other.gap_pct == pytest.approx(
         (other.objective_J - tight.lower_bound_J) / tight.lower_bound_J * 100, rel=1e-12
     )
+
+
+_band_problems = {}
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), scale_kw=st.floats(0.0, 150.0),
+       soc0=st.sampled_from([1.0, 0.7, 0.3]), brake=st.booleans())  # fmt: skip
+def test_random_plans_stay_in_the_soc_band_of_their_own_objective(seed, scale_kw, soc0, brake):
+    """Any feasible trajectory, however wasteful: random open-loop converter requests (and
+    friction braking) on one lap of bus-sort2 with a free terminal SC energy."""
+    from emsopt.methods.convex import soc_band
+
+    if soc0 not in _band_problems:
+        _band_problems[soc0] = emsopt.load_scenario(
+            "bus-sort2", {"route.laps": 1, "terminal_sc": "free", "soc_batt_initial": soc0}
+        ).problem()
+    prob = _band_problems[soc0]
+    rng = np.random.default_rng(seed)
+    p_cv = np.convolve(rng.normal(0.0, scale_kw * 1e3, prob.n), np.ones(5) / 5, mode="same")
+    p_brake = rng.uniform(0.0, 2e4, prob.n) if brake else None
+    r = emsopt.simulate(prob, emsopt.Plan(p_cv, P_brake=p_brake))
+    if not r.feasible:
+        return
+    s_lo, s_hi = soc_band(prob, r.objective_J)
+    soc = r.soc[:-1]
+    assert np.all(soc >= s_lo - 1e-12) and np.all(soc <= s_hi + 1e-12)
