@@ -303,3 +303,35 @@ def test_random_plans_stay_in_the_soc_band_of_their_own_objective(seed, scale_kw
     s_lo, s_hi = soc_band(prob, r.objective_J)
     soc = r.soc[:-1]
     assert np.all(soc >= s_lo - 1e-12) and np.all(soc <= s_hi + 1e-12)
+
+
+@pytest.mark.parametrize("name", ["bus", "car"])
+def test_converter_curvature_bounds_the_maps_second_derivative(name):
+    """Central differences of the plant's bus-power map inside every interval of a coarse
+    sample stay within the analytic bounds on max(g'', 0), max(-g'', 0) and g' (to the
+    differences' own rounding), and the bounds are nearly attained (not loose)."""
+    from emsopt.methods.convex import converter_curvature
+    from emsopt.physics import converter_sc_power
+
+    conv = emsopt.load_parameter_set(name).to_powertrain().converter
+    p_bp, eta, rated = conv.kernel_args()
+    lo, hi = converter_sc_power(-rated, p_bp, eta), converter_sc_power(rated, p_bp, eta)
+    knots = np.concatenate((p_bp / eta, -p_bp * eta, [0.0]))
+    x = np.unique(np.concatenate((np.linspace(lo, hi, 81), knots[(knots >= lo) & (knots <= hi)])))
+    up, down, slope = converter_curvature(x, p_bp, eta)
+    assert up.max() > 0 and down.max() > 0  # the bundled maps have both shapes
+    for i in range(x.size - 1):
+        w = x[i + 1] - x[i]
+        if w < 1000.0:
+            continue  # too short for differences at this step
+        hh = 100.0
+        t = np.linspace(x[i] + hh, x[i + 1] - hh, 9)
+        gv = lambda v: converter_bus_power(v, p_bp, eta)  # noqa: E731
+        g2 = np.array([(gv(v + hh) - 2 * gv(v) + gv(v - hh)) / hh**2 for v in t])
+        noise = 1e-15 * rated / hh**2
+        assert np.all(g2 <= up[i] * (1 + 1e-3) + noise), i
+        assert np.all(-g2 <= down[i] * (1 + 1e-3) + noise), i
+        if up[i] > 0:
+            assert g2.max() >= 0.5 * up[i]
+        g1 = np.array([(gv(v + hh) - gv(v - hh)) / (2 * hh) for v in t])
+        assert np.all(g1 <= slope[i] * (1 + 1e-6)) and g1.max() >= 0.98 * slope[i], i

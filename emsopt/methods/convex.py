@@ -100,13 +100,11 @@ def converter_majorant(converter, samples: int = 4001, tol_w: float = 0.05):
     margin = 0.0
     if line_vals:
         g_hat = np.minimum(np.min(line_vals, axis=0), covered)
-        # between two dense samples (the kinks are among them) g is smooth: a line can lie
-        # below it there by at most h^2 / 8 max|g''|; bounded with twice the sampled curvature
-        h = np.diff(dense)
-        curv = np.abs(np.diff(np.diff(g) / h)) / (0.5 * (h[1:] + h[:-1]))
-        smooth = np.ones(curv.size, dtype=bool)
-        smooth[np.isin(dense[1:-1], knots)] = False  # a kink is a sample, not a curvature
-        between = 2.0 * float(np.max(curv[smooth], initial=0.0)) * float(h.max()) ** 2 / 8.0
+        # between two dense samples (the kinks are among them) g is smooth: it can rise
+        # above a line's chord there by at most h^2 / 8 max(-g'', 0) (converter_curvature:
+        # the map's own second derivative, exact)
+        _, down, _ = converter_curvature(dense, p_bp, eta)
+        between = float(np.max(down * np.diff(dense) ** 2, initial=0.0)) / 8.0
         margin = max(float(np.max(g - g_hat)), 0.0) + between + 1e-9 * p_rated
         pieces = [(k, a, c + margin) if k == "line" else (k, a, c) for k, a, c in pieces]
     g_hat = np.min([_piece_value(pc, dense) for pc in pieces], axis=0)
@@ -304,40 +302,79 @@ def soc_band(problem, upper_bound_J: float = np.inf, passes: int = 3):
     return s_lo, s_hi
 
 
+def converter_curvature(x, p_bp, eta):
+    """(up, down, slope): for each interval [x_i, x_i+1] of sorted SC-side powers x [W] with
+    the converter map's kinks among them, upper bounds on max(g'', 0) and max(-g'', 0) [1/W]
+    and on g' [-] of the bus-power map g over the interval. On a segment where
+    eta = b + s |P_cv|: discharging g = b x / (1 - s x), g' = b / (1 - s x)^2,
+    g'' = 2 b s / (1 - s x)^3; charging g' = 1 / sqrt(b^2 - 4 s x), g'' = 2 s / (b^2 - 4 s x)^1.5;
+    beyond the last breakpoint g is linear. g' and |g''| are monotone on a segment, so the
+    larger of their two end values bounds them: exact, not sampled."""
+    x = np.asarray(x, dtype=float)
+    p_bp, eta = np.asarray(p_bp, dtype=float), np.asarray(eta, dtype=float)
+    slopes = np.diff(eta) / np.diff(p_bp)
+    icpt = eta[:-1] - slopes * p_bp[:-1]
+    mid = 0.5 * (x[1:] + x[:-1])
+    dis = mid >= 0.0
+    # the segment of each interval, from its midpoint (the kinks are samples: no interval
+    # straddles one); index p_bp.size - 1 = beyond the last breakpoint (linear, g'' = 0)
+    seg = np.where(
+        dis,
+        np.searchsorted(p_bp[1:] / eta[1:], mid, side="left"),
+        np.searchsorted(p_bp[1:] * eta[1:], -mid, side="left"),
+    )
+    inside = seg < slopes.size
+    sg = np.where(inside, slopes[np.minimum(seg, slopes.size - 1)], 0.0)
+    bg = np.where(inside, icpt[np.minimum(seg, slopes.size - 1)], eta[-1])
+    g1 = np.zeros(mid.size)
+    g2 = np.zeros((2, mid.size))
+    for e, end in enumerate((x[:-1], x[1:])):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dsc = np.maximum(bg * bg - 4.0 * sg * end, 1e-300)
+            d1 = np.where(dis, bg / (1.0 - sg * end) ** 2, 1.0 / np.sqrt(dsc))
+            d2 = np.where(dis, 2.0 * bg * sg / (1.0 - sg * end) ** 3, 2.0 * sg / dsc**1.5)
+        g1 = np.maximum(g1, d1)
+        g2[e] = np.where(sg != 0.0, d2, 0.0)
+    return (np.maximum(g2.max(axis=0), 0.0), np.maximum(-g2.min(axis=0), 0.0), g1)
+
+
 @njit(cache=True)
-def _stage_envelope(x, g, kink, p_d, x_floor, floor, pb_max, kappa, eps, out_a, out_b, start):
+def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kappa, eps, out_a,
+                    out_b, start):  # fmt: skip
     """One stage's lines (written from ``start``; returns the next free index) of a convex
     minorant of F(x) = f(max(p_d - g(x), floor)) over the SC terminal power x, with
     f(P) = 2 P / (1 + sqrt(1 - 4 kappa P)) the battery's chemical power for terminal power P
-    at the least R / Voc^2 of the window: the lower hull of F on the samples (the converter's
-    kinks ``kink`` and the floor's kink x_floor among them), thinned to the hull's own lines
-    while every hull vertex stays within ``eps`` [W], lowered by a curvature margin for what
-    lies between samples. Samples where the battery would deliver more than pb_max, the most
-    it can anywhere in the stage's SoC band, are left out (no plant trajectory goes there; near the
-    root's end F's curvature is unbounded)."""
+    at the least R / Voc^2 of the stage's SoC band: the lower hull of F on the samples x plus
+    ``x_extra`` (the floor's kink, where the battery power is p_extra = floor, and the point
+    where it reaches p_cut, the most the battery can deliver), thinned to the hull's own lines
+    while every hull vertex stays within ``eps`` [W], lowered by what F can dip below a chord
+    between two samples: F'' = f'' g'^2 - f' g'' <= f''(P_left) max g'^2 + f'(P_left)
+    max(-g'', 0) =: M, so F >= chord - M h^2 / 8 (exact bounds: f' and f'' rise with P, P
+    falls with x; g' and g'' from converter_curvature). Samples where the battery would deliver
+    more than p_cut are left out (no plant trajectory goes there). No line at all where M is
+    infinite (the battery's root at the range's end)."""
     m = x.size
-    xs = np.empty(m + 1)
-    fs = np.empty(m + 1)
-    kk = np.zeros(m + 1, dtype=np.bool_)
+    ne = x_extra.size
+    xs = np.empty(m + ne)
+    fs = np.empty(m + ne)
+    ps = np.empty(m + ne)
     n = 0
-    inserted = False
-    for i in range(m + 1):
-        if not inserted and (i == m or x_floor < x[min(i, m - 1)]):
-            xi, gi, ki = x_floor, p_d - floor, True
-            inserted = True
-            i_src = -1
+    i = 0
+    j = 0
+    while i < m or j < ne:
+        if j < ne and (i >= m or x_extra[j] <= x[i]):
+            xi, pi = x_extra[j], p_extra[j]
+            j += 1
         else:
-            i_src = i - 1 if inserted else i
-            if i_src >= m:
-                continue
-            xi, gi, ki = x[i_src], g[i_src], kink[i_src]
-        pb = max(p_d - gi, floor)
+            xi, pi = x[i], p_d - g[i]
+            i += 1
+        pb = max(pi, floor)
         d = 1.0 - 4.0 * kappa * pb
-        if pb > pb_max or d < 0.0 or (n > 0 and xi <= xs[n - 1]):
+        if pb > p_cut or d < 0.0 or (n > 0 and xi <= xs[n - 1]):
             continue
         xs[n] = xi
         fs[n] = 2.0 * pb / (1.0 + d**0.5)
-        kk[n] = ki
+        ps[n] = pi
         n += 1
     if n == 0:  # no sample the battery can serve: no line (the problem's own check refuses it)
         return start
@@ -357,6 +394,25 @@ def _stage_envelope(x, g, kink, p_d, x_floor, floor, pb_max, kappa, eps, out_a, 
         out_a[start] = 0.0
         out_b[start] = fs[hull[0]] - 1e-6
         return start + 1
+    # how far F can lie below its chord on each sample interval
+    need = np.zeros(n - 1)
+    for v in range(n - 1):
+        if ps[v] <= floor:  # on the floor for the whole interval: F is constant there
+            continue
+        # every sample interval the pair spans (one, unless rounding dropped a sample)
+        j0 = min(max(np.searchsorted(x, xs[v], side="right") - 1, 0), m - 2)
+        j1 = min(max(np.searchsorted(x, xs[v + 1], side="left") - 1, j0), m - 2)
+        down = 0.0
+        slope = 0.0
+        for jj in range(j0, j1 + 1):
+            down = max(down, g2_down[jj])
+            slope = max(slope, g1[jj])
+        d = 1.0 - 4.0 * kappa * ps[v]
+        if d <= 0.0:
+            return start  # f' and f'' unbounded on this interval: no certified line
+        curv = 2.0 * kappa / d**1.5 * slope * slope + down / d**0.5
+        hv = xs[v + 1] - xs[v]
+        need[v] = curv * hv * hv / 8.0
     # thin: keep a subset of the hull's segments whose maximum is within eps of the hull
     nseg = h - 1
     i = 0
@@ -395,29 +451,16 @@ def _stage_envelope(x, g, kink, p_d, x_floor, floor, pb_max, kappa, eps, out_a, 
             best = j
             j += 1
         i = best
-    # between two samples x_i, x_i+1 (no kink inside: the kinks are samples) F lies above its
-    # chord less h^2 / 8 max|F''|, bounded with twice the larger sampled second difference
-    # of the interval's ends (taken only inside one smooth piece); a line is lowered by what
-    # that allowance exceeds its own distance below the chord there
-    cd = np.zeros(n)
-    for v in range(1, n - 1):
-        if not kk[v]:
-            d1 = (fs[v] - fs[v - 1]) / (xs[v] - xs[v - 1])
-            d2 = (fs[v + 1] - fs[v]) / (xs[v + 1] - xs[v])
-            cd[v] = abs(d2 - d1) / (0.5 * (xs[v + 1] - xs[v - 1]))
+    # a line L below the samples: on interval v, F - L >= (chord - L) - need_v, and chord - L
+    # is linear, so at least its smaller end value: L is lowered by what need_v exceeds that
     for q in range(start, k):
         a, b0 = out_a[q], out_b[q]
         margin = 0.0
         for v in range(n - 1):
-            c = max(cd[v], cd[v + 1])
-            if kk[v] and kk[v + 1]:
-                c = max(cd[max(v - 1, 0)], cd[min(v + 2, n - 1)])
-            hv = xs[v + 1] - xs[v]
-            need = 2.0 * c * hv * hv / 8.0
-            if need > 0.0:
+            if need[v] > 0.0:
                 gap = min(fs[v] - (a * xs[v] + b0), fs[v + 1] - (a * xs[v + 1] + b0))
-                if need > gap:
-                    margin = max(margin, need - gap)
+                if need[v] > gap:
+                    margin = max(margin, need[v] - gap)
         out_b[q] = b0 - margin - 1e-6
     return k
 
@@ -452,19 +495,25 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
     knots = np.concatenate((p_bp / eta, -p_bp * eta, [0.0]))
     knots = knots[(knots >= lo) & (knots <= hi)]
     x = np.unique(np.concatenate((np.linspace(lo, hi, samples), knots)))
-    kink = np.isin(x, knots)
     g = np.array([converter_bus_power(v, p_bp, eta) for v in x])
-    per = x.size + 1
+    _, g2_down, g1 = converter_curvature(x, p_bp, eta)
+    per = x.size + 2
     out_a = np.empty(st.n * per)
     out_b = np.empty(st.n * per)
     rows = np.empty(st.n * per, dtype=np.int64)
     k = 0
     for s_ in range(st.n):
-        # where the battery reaches its floor, F has a kink: x = P_sc(P_D - floor)
-        target = st.P_D[s_] - floor
-        x_floor = converter_sc_power(min(max(target, -rated), rated), p_bp, eta)
-        k1 = _stage_envelope(x, g, kink, st.P_D[s_], min(max(x_floor, lo), hi), floor,
-                             pb_max[s_], kappas[s_], eps_w, out_a, out_b, k)  # fmt: skip
+        # F's kink where the battery reaches its floor, x = P_sc(P_D - floor), and the end of
+        # what the battery can deliver on the band: min(its power limit, its root 1 / 4 kappa)
+        p_cut = min(pb_max[s_], 0.25 / kappas[s_])
+        extra_p = np.array([p_cut, floor])
+        extra_x = np.array([converter_sc_power(min(max(st.P_D[s_] - p, -rated), rated), p_bp,
+                                               eta) for p in extra_p])  # fmt: skip
+        keep = (extra_x > lo) & (extra_x < hi)
+        order = np.argsort(extra_x[keep])
+        k1 = _stage_envelope(x, g, g2_down, g1, st.P_D[s_], extra_x[keep][order],
+                             extra_p[keep][order], floor, p_cut, kappas[s_], eps_w, out_a,
+                             out_b, k)  # fmt: skip
         rows[k:k1] = s_
         k = k1
     out = (rows[:k], out_a[:k], out_b[:k])
