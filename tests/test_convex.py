@@ -79,6 +79,7 @@ def test_the_bound_holds_for_every_feasible_method(scenario):
         if r.method != "convex":
             assert r.lower_bound_J is None
     assert comp["convex"].feasible  # the relaxation's plan, tracked in the plant
+    assert comp["convex"].info["status"] == "optimal"  # full accuracy: the 1e-8 deduction
 
 
 def test_convex_plan_and_dp_against_the_bound_on_vecto():

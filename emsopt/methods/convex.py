@@ -42,6 +42,10 @@ P0 = 1e5  # W: the unit of power inside the program
 E0 = 1e6  # J: the unit of energy inside the program
 GAP_RTOL = 1e-8  # Clarabel's relative gap tolerance, taken off the primal value
 INACCURATE_RTOL = 1e-4  # taken off when the solver reports reduced accuracy only
+# every joint-envelope line lies this far below what it must [W]: lines through the very
+# points where other constraints bind made Clarabel stall at reduced accuracy (car-udds: 192
+# iterations, optimal_inaccurate; 38 and optimal with 1e-3 W, for 4e-7 kWh of bound)
+ENVELOPE_OFFSET_W = 1e-3
 
 
 # ----------------------------------------------------------------------------------------------
@@ -80,7 +84,12 @@ def converter_majorant(converter, samples: int = 4001, tol_w: float = 0.05):
             # (P >= -b / (2 sigma), P < b / sigma) and the root is real: on the whole range
             rises = p_rated < (b_m / (2.0 * -s_m) if kind == "chg" else b_m / -s_m)
             real = kind == "dis" or b_m * b_m + 4.0 * -s_m * lo >= 0.0
-            if rises and real and np.all(val >= g - 1e-9 * p_rated):
+            # exact: the piece is the map of the efficiency line b + s P, which majorises the
+            # map iff the line lies above eta on [0, rated] (both piecewise linear: check at
+            # the breakpoints and the rating); the dense sample then only double-checks it
+            pts = np.append(p_bp[p_bp <= p_rated], p_rated)
+            above = np.all(np.interp(pts, p_bp, eta) <= b_m + s_m * pts + 1e-12)
+            if rises and real and above and np.all(val >= g - 1e-9 * p_rated):
                 pieces.append((kind, b_m, -s_m))
                 values.append(val)
     # hull lines where the analytic pieces do not already follow g
@@ -392,7 +401,7 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
         h += 1
     if h == 1:  # a single feasible sample: a flat line through it
         out_a[start] = 0.0
-        out_b[start] = fs[hull[0]] - 1e-6
+        out_b[start] = fs[hull[0]] - ENVELOPE_OFFSET_W
         return start + 1
     # how far F can lie below its chord on each sample interval
     need = np.zeros(n - 1)
@@ -461,7 +470,7 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
                 gap = min(fs[v] - (a * xs[v] + b0), fs[v + 1] - (a * xs[v + 1] + b0))
                 if need[v] > gap:
                     margin = max(margin, need[v] - gap)
-        out_b[q] = b0 - margin - 1e-6
+        out_b[q] = b0 - margin - ENVELOPE_OFFSET_W
     return k
 
 
