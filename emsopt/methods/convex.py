@@ -10,8 +10,10 @@ direction that lets the relaxed system waste power:
 * SC (exact in energy coordinates, Murgovski et al.): P_sc <= P_int - R_sc C P_int^2 / (2E),
   a rotated cone in (P_int, E, P_int - P_sc); |I_sc| <= I_max as P_int^2 <= (2 I_max^2 / C) E;
   the real root as P_int <= E / (R_sc C).
-* Converter: P_cv <= g_hat(P_sc), g_hat the concave piecewise-linear majorant of the plant's
-  bus-power map g (the converter loss by its convex minorant), verified on a dense sample.
+* Converter: P_cv <= g_hat(P_sc), g_hat a concave majorant of the plant's bus-power map g
+  (the converter loss by its convex minorant): the map's own concave pieces where their
+  efficiency line lies above the map's, hull chords lifted by a dense sample's excess and the
+  map's exact curvature between samples.
 * Battery: P_B <= P_chem - kappa P_chem^2, kappa the least R / Voc^2 over the battery's SoC
   window (P_B = P_chem - (R / Voc^2) P_chem^2 exactly at any SoC); P_chem >= -Voc_max I_chg.
 * Balance: P_B = P_D - P_cv + P_brake with 0 <= P_brake <= the stage's brake capacity.
@@ -57,8 +59,10 @@ def converter_majorant(converter, samples: int = 4001, tol_w: float = 0.05):
     g is concave and its own formula is used (``("dis", b, -s)``: g = b x / (1 - s x);
     ``("chg", b, -s)``: g = (sqrt(b^2 + 4 |s| x) - b) / (2 |s|) for x < 0); where it rises,
     g is convex and its concave hull is chords (``("line", a, c)``: g_hat = a x + c).
-    Every piece is checked to lie above g on a dense sample over the whole range; the lines
-    are lifted by what a ten times denser sample finds below. Returns (pieces, lo, hi,
+    An analytic piece is kept only where its efficiency line lies above the map's efficiency
+    on the whole range (exact: both piecewise linear) and a dense sample agrees; the lines are
+    lifted by what a ten times denser sample finds above them plus h^2 / 8 max(-g'', 0)
+    between its points (converter_curvature). Returns (pieces, lo, hi,
     margin [W], deficit) with deficit the largest g_hat - g on the dense sample [W]."""
     p_bp, eta, p_rated = converter.kernel_args()
     lo = converter_sc_power(-p_rated, p_bp, eta)
