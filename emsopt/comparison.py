@@ -109,6 +109,13 @@ class Comparison:
         df = pd.DataFrame(rows)
         return df.set_index("method")
 
+    @property
+    def bound_J(self) -> float | None:
+        """The certified lower bound [J] every gap is measured against (None without one)."""
+        own = [r.lower_bound_J for r in self.results if r.lower_bound_J is not None]
+        refs = [r.bound_J for r in self.results if r.bound_J is not None]
+        return max(own + refs) if own or refs else None
+
     def to_json(self, path=None) -> str:
         """A list of objects, one per method, with the DESIGN section 7 names (and extras)."""
         text = json.dumps([r.to_dict() for r in self.results], indent=2, allow_nan=False)
@@ -147,6 +154,9 @@ class Comparison:
                 f"{opt(m['improvement_pct'], '.2f'):>9}{m['friction_brake_J'] / 3.6e6:>8.3f}"
                 f"{opt(m['gap_pct'], '.3f'):>8}{m['solve_time_s']:>9.3f}"
             )
+        if self.bound_J is not None:
+            lines.append(f"gap = (objective - LB) / LB, LB = {self.bound_J / 3.6e6:.4f} kWh: the "
+                         "certified lower bound (convex relaxation) on every feasible policy")  # fmt: skip
         return "\n".join(lines)
 
     def thesis_table(self):

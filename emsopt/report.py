@@ -139,8 +139,7 @@ def render_report(comp, *, title: str | None = None) -> str:
 
     p = comp.problem
     title = title or f"emsopt comparison: {p.name}"
-    bound = next((r.bound_J or r.lower_bound_J for r in comp.results
-                  if (r.bound_J or r.lower_bound_J)), None)  # fmt: skip
+    bound = comp.bound_J
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',

@@ -277,6 +277,10 @@ def test_gaps_are_measured_against_the_tightest_bound_of_the_compared_runs():
     assert other.gap_pct == pytest.approx(
         (other.objective_J - tight.lower_bound_J) / tight.lower_bound_J * 100, rel=1e-12
     )
+    comp = emsopt.Comparison(prob, [loose, tight, other])
+    assert comp.bound_J == tight.lower_bound_J
+    assert f"LB = {tight.lower_bound_J / 3.6e6:.4f} kWh" in comp.format_table()
+    assert emsopt.Comparison(prob, [emsopt.solve(prob, "battery_only")]).bound_J is None
 
 
 _band_problems = {}
