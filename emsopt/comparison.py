@@ -155,8 +155,11 @@ class Comparison:
                 f"{opt(m['gap_pct'], '.3f'):>8}{m['solve_time_s']:>9.3f}"
             )
         if self.bound_J is not None:
+            own = any(r.lower_bound_J is not None and r.lower_bound_J < self.bound_J
+                      for r in self.results)  # fmt: skip
             lines.append(f"gap = (objective - LB) / LB, LB = {self.bound_J / 3.6e6:.4f} kWh: the "
-                         "certified lower bound (convex relaxation) on every feasible policy")  # fmt: skip
+                         "certified lower bound (convex relaxation) on every feasible policy"
+                         + ("; a relaxation's own row: against its own bound" if own else ""))  # fmt: skip
         return "\n".join(lines)
 
     def thesis_table(self):

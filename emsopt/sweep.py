@@ -257,7 +257,9 @@ class Table:
         done = {}
         for row in csv.DictReader(io.StringIO(raw.decode("utf-8"))):
             if row.get("cell_id"):
-                done[row["cell_id"]] = row.get("error", "")
+                # a bound a worker failure stopped: the cell runs again (with its bound)
+                lost = (row.get("bound_error") or "").startswith(WORKER_FAILURE)
+                done[row["cell_id"]] = WORKER_FAILURE if lost else row.get("error", "")
         return {k: e for k, e in done.items()
                 if not e.startswith(WORKER_FAILURE) and not (retry_failed and e)}  # fmt: skip
 
@@ -382,7 +384,8 @@ def _run_on_dask(cells, table, scheduler, workers, threads, bound, bar):
                 try:
                     known[key] = fut.result()
                 except Exception as exc:  # a worker died
-                    known[key] = (None, f"{WORKER_FAILURE}{type(exc).__name__}: {exc}")
+                    known[key] = (None, f"{WORKER_FAILURE}{type(exc).__name__}: "
+                                        f"{' '.join(str(exc).split())}")  # fmt: skip
                 for row in waiting.pop(key):
                     finish(_with_bound(row, known[key]))
                 continue

@@ -280,6 +280,8 @@ def test_gaps_are_measured_against_the_tightest_bound_of_the_compared_runs():
     comp = emsopt.Comparison(prob, [loose, tight, other])
     assert comp.bound_J == tight.lower_bound_J
     assert f"LB = {tight.lower_bound_J / 3.6e6:.4f} kWh" in comp.format_table()
+    assert "against its own bound" in comp.format_table()  # the loose run's row
+    assert "own bound" not in emsopt.Comparison(prob, [tight, other]).format_table()
     assert emsopt.Comparison(prob, [emsopt.solve(prob, "battery_only")]).bound_J is None
 
 
@@ -327,9 +329,7 @@ def test_converter_curvature_bounds_the_maps_second_derivative(name):
     assert up.max() > 0 and down.max() > 0  # the bundled maps have both shapes
     for i in range(x.size - 1):
         w = x[i + 1] - x[i]
-        if w < 1000.0:
-            continue  # too short for differences at this step
-        hh = 100.0
+        hh = min(100.0, w / 10.0)  # the differences' step, inside the interval
         t = np.linspace(x[i] + hh, x[i + 1] - hh, 9)
         gv = lambda v: converter_bus_power(v, p_bp, eta)  # noqa: E731
         g2 = np.array([(gv(v + hh) - 2 * gv(v) + gv(v - hh)) / hh**2 for v in t])
@@ -340,3 +340,52 @@ def test_converter_curvature_bounds_the_maps_second_derivative(name):
             assert g2.max() >= 0.5 * up[i]
         g1 = np.array([(gv(v + hh) - gv(v - hh)) / (2 * hh) for v in t])
         assert np.all(g1 <= slope[i] * (1 + 1e-6)) and g1.max() >= 0.98 * slope[i], i
+
+
+def test_the_bound_where_the_battery_root_sets_the_cut():
+    """At SoC 0.1-0.2 the bus's battery delivers most at its root Voc / 2R (below the current
+    limit): the envelope's last interval has unbounded curvature. Every stage still has lines
+    (the monotone shortfall), the program solves to optimal, and the bound holds."""
+    from emsopt.methods.convex import (
+        battery_kappa,
+        battery_power_max,
+        joint_envelope,
+        plan_upper_bound,
+        soc_band,
+    )
+
+    prob = emsopt.load_scenario("bus-sort2", {"soc_batt_initial": 0.2}).problem()
+    bat = prob.battery
+    j_ub = plan_upper_bound(prob)
+    s_lo, s_hi = soc_band(prob, j_ub)
+    root = [0.25 / battery_kappa(bat, a, b)[0] <= battery_power_max(bat, a, b) * (1 + 1e-12)
+            for a, b in zip(s_lo, s_hi)]  # fmt: skip
+    assert any(root)  # the case this test is about
+    rows, a, b = joint_envelope(prob, upper_bound_J=j_ub)
+    assert np.all(np.isfinite(b)) and np.unique(rows).size == prob.n
+    lb = lower_bound(prob)
+    plain = lower_bound(prob, joint=False)
+    assert lb > plain
+    for method, opts in (("dp", {"grid_points": 201}), ("nlp", {}), ("battery_only", {})):
+        r = emsopt.solve(prob, method, **opts)
+        assert r.feasible and r.objective_J >= lb, method
+        if r.objective_J <= j_ub:
+            assert np.all(a * r["P_sc"][rows] + b <= r["P_chem"][rows] + 1e-6), method
+
+
+def test_the_bound_falls_back_to_the_relaxation_alone_when_the_joint_program_fails(monkeypatch):
+    from emsopt.errors import SolverError
+    from emsopt.methods import convex
+
+    prob = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    plain = lower_bound(prob, joint=False)
+    solve = convex.Relaxation.solve
+
+    def failing(self, *args, **kwargs):
+        if self.joint:
+            raise SolverError("convex: solver CLARABEL returned status 'unbounded'")
+        return solve(self, *args, **kwargs)
+
+    monkeypatch.setattr(convex.Relaxation, "solve", failing)
+    with pytest.warns(RuntimeWarning, match="joint envelope failed.*unbounded"):
+        assert lower_bound(prob) == plain

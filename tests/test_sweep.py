@@ -141,3 +141,16 @@ def test_a_cut_line_is_dropped_in_place_and_a_cut_header_starts_afresh(tmp_path)
     assert "w" not in t.finished(retry_failed=False)  # runs again on resume
     (tmp_path / "h.csv").write_text("cell_id,scen")  # a kill during the first write
     assert Table(tmp_path / "h.csv", ["route.laps"]).finished(False) == {}
+
+
+def test_a_row_whose_bound_a_worker_failure_stopped_runs_again(tmp_path):
+    from emsopt.sweep import WORKER_FAILURE, Table
+
+    table = Table(tmp_path / "b.csv", ["soc_batt_initial"])
+    table.append({"cell_id": "a", "scenario": "bus-sort2", "method": "aecms", "error": "",
+                  "bound_error": f"{WORKER_FAILURE}KilledWorker: the worker died"})  # fmt: skip
+    table.append({"cell_id": "b", "scenario": "bus-sort2", "method": "aecms", "error": "",
+                  "bound_error": "SolverError: convex: solver CLARABEL failed"})  # fmt: skip
+    table.append({"cell_id": "c", "scenario": "bus-sort2", "method": "aecms", "error": ""})
+    # a bound the solver refused is a result (kept); one a dead worker stopped is not
+    assert table.finished(retry_failed=False) == {"b": "", "c": ""}

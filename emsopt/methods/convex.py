@@ -31,6 +31,7 @@ policy. All constraints are vectorised over the stages (one cone per family).
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 from numba import njit
@@ -364,8 +365,9 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
     between two samples: F'' = f'' g'^2 - f' g'' <= f''(P_left) max g'^2 + f'(P_left)
     max(-g'', 0) =: M, so F >= chord - M h^2 / 8 (exact bounds: f' and f'' rise with P, P
     falls with x; g' and g'' from converter_curvature). Samples where the battery would deliver
-    more than p_cut are left out (no plant trajectory goes there). No line at all where M is
-    infinite (the battery's root at the range's end)."""
+    more than p_cut are left out (no plant trajectory goes there). Where M is large or infinite
+    (the battery's root at the range's end) F >= F(x_right) on the interval (F never rises with
+    x) bounds the shortfall instead."""
     m = x.size
     ne = x_extra.size
     xs = np.empty(m + ne)
@@ -382,8 +384,9 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
             xi, pi = x[i], p_d - g[i]
             i += 1
         pb = max(pi, floor)
-        d = 1.0 - 4.0 * kappa * pb
-        if pb > p_cut or d < 0.0 or (n > 0 and xi <= xs[n - 1]):
+        # p_cut <= 1 / (4 kappa): d >= 0 for every sample kept (below 0 only by rounding)
+        d = max(1.0 - 4.0 * kappa * pb, 0.0)
+        if pb > p_cut or (n > 0 and xi <= xs[n - 1]):
             continue
         xs[n] = xi
         fs[n] = 2.0 * pb / (1.0 + d**0.5)
@@ -421,8 +424,9 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
             down = max(down, g2_down[jj])
             slope = max(slope, g1[jj])
         d = 1.0 - 4.0 * kappa * ps[v]
-        if d <= 0.0:
-            return start  # f' and f'' unbounded on this interval: no certified line
+        if d <= 1e-12:  # the battery's root at the interval's end: f'' is unbounded there
+            need[v] = np.inf
+            continue
         curv = 2.0 * kappa / d**1.5 * slope * slope + down / d**0.5
         hv = xs[v + 1] - xs[v]
         need[v] = curv * hv * hv / 8.0
@@ -465,15 +469,20 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
             j += 1
         i = best
     # a line L below the samples: on interval v, F - L >= (chord - L) - need_v, and chord - L
-    # is linear, so at least its smaller end value: L is lowered by what need_v exceeds that
+    # is linear, so at least its smaller end value; also F >= F(x_v+1) there (F never rises
+    # with x: P_B falls), so F - L >= F(x_v+1) - max(L(x_v), L(x_v+1)). L is lowered by the
+    # smaller of the two shortfalls (each argument alone is valid), finite even where the
+    # curvature is not (the battery's root at the interval's end)
     for q in range(start, k):
         a, b0 = out_a[q], out_b[q]
         margin = 0.0
         for v in range(n - 1):
             if need[v] > 0.0:
                 gap = min(fs[v] - (a * xs[v] + b0), fs[v + 1] - (a * xs[v + 1] + b0))
-                if need[v] > gap:
-                    margin = max(margin, need[v] - gap)
+                flat = max(a * xs[v], a * xs[v + 1]) + b0 - fs[v + 1]
+                short = min(need[v] - gap, flat)
+                if short > margin:
+                    margin = short
         out_b[q] = b0 - margin - ENVELOPE_OFFSET_W
     return k
 
@@ -746,7 +755,16 @@ def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
     if key not in problem._cache:
         j_ub = plan_upper_bound(problem, solver) if joint else np.inf
         relax = Relaxation(problem, problem.n, joint=joint, upper_bound_J=j_ub)
-        relax.solve(solver)
+        try:
+            relax.solve(solver)
+        except SolverError as exc:
+            if not joint:
+                raise
+            # the relaxation alone solved in the first pass: a weaker bound, still certified
+            warnings.warn(f"convex: the program with the joint envelope failed ({exc}); the "
+                          "bound is the relaxation's alone", RuntimeWarning, stacklevel=2)  # fmt: skip
+            problem._cache[key] = lower_bound(problem, solver, joint=False)
+            return problem._cache[key]
         problem._cache[key] = _bound(relax)
         _remember_dual(problem, relax)
     return problem._cache[key]
