@@ -74,7 +74,7 @@ def test_sweep_killed_midway_resumes_on_two_workers(tmp_path):
     kept = raw.set_index("cell_id").loc[first["cell_id"], "worker"]
     assert list(kept) == list(first["worker"])  # the first run's rows are untouched
     assert (df["gap_pct"] >= -1e-4).all()
-    # one bound per problem (a task of its own), every row's gap measured against it
+    # every row of a problem carries the same bound, and its gap is measured against it
     assert df.groupby(["route.laps", "soc_batt_initial"])["bound_J"].nunique().eq(1).all()
     gap = (df["objective_J"] - df["bound_J"]) / df["bound_J"].abs() * 100
     np.testing.assert_allclose(df["gap_pct"], gap, rtol=1e-9)
