@@ -174,7 +174,7 @@ def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1) -> dict:
         problem = load_scenario(cell.scenario, dict(cell.overrides)).problem()
         result = solve(problem, cell.method, **dict(cell.options))
     except (EmsoptError, ArithmeticError, ValueError, RuntimeError) as exc:
-        row["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        row["error"] = _error_text(exc)
         row["status"] = "error"
         row["cell_wall_s"] = time.perf_counter() - t0
         return row
@@ -192,6 +192,11 @@ def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1) -> dict:
     return row
 
 
+def _error_text(exc) -> str:
+    """One line for a table cell: the exception's type and message, whitespace collapsed."""
+    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+
+
 def problem_bound(scenario: str, overrides: tuple, problem=None) -> tuple:
     """(bound [J] or None, error text) of one cell problem: the convex relaxation's certified
     bound. In a sweep it is a task of its own, once per problem, ahead of the cells."""
@@ -204,7 +209,7 @@ def problem_bound(scenario: str, overrides: tuple, problem=None) -> tuple:
 
         return lower_bound(problem), ""
     except (EmsoptError, ArithmeticError, ValueError, RuntimeError) as exc:
-        return None, f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        return None, _error_text(exc)
 
 
 def _with_bound(row: dict, bound: tuple) -> dict:
@@ -384,8 +389,7 @@ def _run_on_dask(cells, table, scheduler, workers, threads, bound, bar):
                 try:
                     known[key] = fut.result()
                 except Exception as exc:  # a worker died
-                    known[key] = (None, f"{WORKER_FAILURE}{type(exc).__name__}: "
-                                        f"{' '.join(str(exc).split())}")  # fmt: skip
+                    known[key] = (None, WORKER_FAILURE + _error_text(exc))
                 for row in waiting.pop(key):
                     finish(_with_bound(row, known[key]))
                 continue
@@ -395,8 +399,7 @@ def _run_on_dask(cells, table, scheduler, workers, threads, bound, bar):
             except Exception as exc:  # a worker died or the task raised something unexpected
                 row = {"cell_id": cell.cell_id, "scenario": cell.scenario, "method": cell.method,
                        **cell.parameters(), "status": "error",
-                       "error": f"{WORKER_FAILURE}{type(exc).__name__}: "
-                                f"{' '.join(str(exc).split())}"}  # fmt: skip
+                       "error": WORKER_FAILURE + _error_text(exc)}  # fmt: skip
             key = (cell.scenario, cell.overrides)
             if not bound or row.get("error") or row.get("bound_J") is not None:
                 finish(row)  # no bound wanted, a failed cell, or the relaxation's own bound

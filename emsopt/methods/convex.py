@@ -37,7 +37,13 @@ import numpy as np
 from numba import njit
 
 from ..errors import InfeasibleProblemError, InvalidParameterError, SolverError
-from ..physics import converter_bus_power, converter_sc_power
+from ..physics import (
+    _source_current,
+    converter_bus_power,
+    converter_sc_power,
+    source_current,
+    terminal_power,
+)
 from . import register
 from ._heuristic import KernelPolicy, internal_power_request
 
@@ -47,7 +53,7 @@ GAP_RTOL = 1e-8  # Clarabel's relative gap tolerance, taken off the primal value
 INACCURATE_RTOL = 1e-4  # taken off when the solver reports reduced accuracy only
 # every joint-envelope line lies this far below what it must [W]: lines through the very
 # points where other constraints bind made Clarabel stall at reduced accuracy (car-udds: 192
-# iterations, optimal_inaccurate; 38 and optimal with 1e-3 W, for 4e-7 kWh of bound)
+# iterations, optimal_inaccurate; 38 and optimal with 1e-3 W, for 3e-7 kWh of bound)
 ENVELOPE_OFFSET_W = 1e-3
 
 
@@ -183,12 +189,24 @@ def battery_power_max(battery, soc_lo: float, soc_hi: float) -> float:
         r, v = np.repeat(r, 2), np.repeat(v, 2)
     best = -np.inf
     for m in range(max(pts.size - 1, 1)):
-        ends = v[m : m + 2] * i_max - r[m : m + 2] * i_max**2
+        ends = terminal_power(i_max, v[m : m + 2], r[m : m + 2])
         if i_max <= min(v[m] / (2.0 * r[m]), v[m + 1] / (2.0 * r[m + 1])):
             best = max(best, float(ends.max()))
         else:
             best = max(best, max(v[m], v[m + 1]) ** 2 / (4.0 * min(r[m], r[m + 1])))
     return float(best)
+
+
+def _soc_grid_energy(battery, soc0: float, points: int):
+    """(grid, phi): SoC points over the window with the table's breakpoints and soc0 among
+    them, and Phi(s) = Q integral_s^{s0} Voc [J] there (exact: Voc is linear between them;
+    decreasing in s)."""
+    bp, lo, hi = battery.soc_breakpoints, battery.soc_min, battery.soc_max
+    inner = bp[(bp > lo) & (bp < hi)]
+    grid = np.unique(np.concatenate((np.linspace(lo, hi, points), inner, [soc0])))
+    v = battery.ocv(grid)
+    cum = np.concatenate(([0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(grid))))
+    return grid, battery.capacity_as * (cum[int(np.searchsorted(grid, soc0))] - cum)
 
 
 def battery_energy_majorant(battery, soc0: float, points: int = 400):
@@ -203,19 +221,12 @@ def battery_energy_majorant(battery, soc0: float, points: int = 400):
     lines are the upper concave hull of its right-end values on a z grid, so they majorise it.
     Also returns z_min = Phi(soc_max) (z_k >= z_min: the battery cannot be charged above its
     window). None when Voc does not rise with SoC (the argument needs it)."""
-    bp, voc = battery.soc_breakpoints, battery.ocv_table_v
+    voc = battery.ocv_table_v
     if np.any(np.diff(voc) < 0):
         return None
     q = battery.capacity_as
-    lo, hi = battery.soc_min, battery.soc_max
-    s = np.unique(np.concatenate((np.linspace(lo, hi, points), bp[(bp > lo) & (bp < hi)])))
-    v = battery.ocv(s)
-    # Phi(s) = Q integral_s^{s0} Voc (exact for piecewise-linear Voc on this grid incl. s0)
-    s_all = np.unique(np.concatenate((s, [soc0])))
+    s_all, phi = _soc_grid_energy(battery, soc0, points)
     v_all = battery.ocv(s_all)
-    cum = np.concatenate(([0.0], np.cumsum(0.5 * (v_all[1:] + v_all[:-1]) * np.diff(s_all))))
-    i0 = int(np.searchsorted(s_all, soc0))
-    phi = q * (cum[i0] - cum)  # decreasing in s
     # M at each grid SoC as the lower end: max over pieces of [s_j, hi] of Voc_max^2 / R_min
     r_all = battery.resistance(s_all)
     piece = np.maximum(v_all[1:], v_all[:-1]) ** 2 / np.minimum(r_all[1:], r_all[:-1])
@@ -225,7 +236,7 @@ def battery_energy_majorant(battery, soc0: float, points: int = 400):
     m = m_from[::-1]
     # right-end values on each [z_i, z_i+1] (M rises with z), then the concave hull
     vals = np.append(m[1:], m[-1])
-    z_pts = np.append(z, z[-1] + abs(z[-1]) + q * v.max())  # flat beyond the window's bottom
+    z_pts = np.append(z, z[-1] + abs(z[-1]) + q * v_all.max())  # flat beyond the bottom
     vals = np.append(vals, vals[-1])
     hull = _upper_hull(z_pts, vals)
     zs, ms = z_pts[hull], vals[hull]
@@ -241,9 +252,11 @@ def _chem_floor(w, duration, kappa):
     elementwise; w itself where w <= 0 or the root is not real (z >= w always holds)."""
     w = np.asarray(w, dtype=float)
     t = np.maximum(np.asarray(duration, dtype=float), 1e-12)
-    d = 1.0 - 4.0 * kappa * np.maximum(w, 0.0) / t
-    ok = (w > 0.0) & (d >= 0.0)
-    return np.where(ok, 2.0 * w / (1.0 + np.sqrt(np.maximum(d, 0.0))), w)
+    p = np.maximum(w, 0.0) / t  # the mean terminal power
+    ok = (w > 0.0) & (1.0 - 4.0 * kappa * p >= 0.0)
+    # T f(w / T), f the least chemical power for a terminal power: the plant's Thevenin source
+    # current at unit voltage and resistance kappa (P_chem = Voc I, R / Voc^2 = kappa)
+    return np.where(ok, t * source_current(p, 1.0, kappa), w)
 
 
 def soc_band(problem, upper_bound_J: float = np.inf, passes: int = 3):
@@ -273,10 +286,7 @@ def soc_band(problem, upper_bound_J: float = np.inf, passes: int = 3):
         return s_lo, s_hi
     q = bat.capacity_as
     inner = bp[(bp > lo) & (bp < hi)]
-    grid = np.unique(np.concatenate((np.linspace(lo, hi, 4001), inner, [s0])))
-    v = bat.ocv(grid)
-    cum = np.concatenate(([0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(grid))))
-    phi = q * (cum[int(np.searchsorted(grid, s0))] - cum)  # exact on the grid, decreasing
+    grid, phi = _soc_grid_energy(bat, s0, 4001)
     kappa, _ = battery_kappa(bat, lo, hi)
     r_min = float(np.min(bat.resistance(np.concatenate((grid[[0, -1]], inner)))))
     tol_e = 1e-6 * sc.energy_max_j  # the plant's own tolerance on the SC's energy
@@ -384,12 +394,12 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
             xi, pi = x[i], p_d - g[i]
             i += 1
         pb = max(pi, floor)
-        # p_cut <= 1 / (4 kappa): d >= 0 for every sample kept (below 0 only by rounding)
-        d = max(1.0 - 4.0 * kappa * pb, 0.0)
         if pb > p_cut or (n > 0 and xi <= xs[n - 1]):
             continue
         xs[n] = xi
-        fs[n] = 2.0 * pb / (1.0 + d**0.5)
+        # f(pb): the plant's source current at unit voltage and resistance kappa (p_cut <=
+        # 1 / (4 kappa) keeps its root real; it takes a rounding-negative one as 0)
+        fs[n] = _source_current(pb, 1.0, kappa)
         ps[n] = pi
         n += 1
     if n == 0:  # no sample the battery can serve: no line (the problem's own check refuses it)
