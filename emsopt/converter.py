@@ -48,17 +48,14 @@ class Converter:
             raise InvalidParameterError(
                 f"converter efficiency: value at index {i} is {eta[i]}, valid is 0 < eta <= 1"
             )
-        # The map must make P_sc a strictly increasing function of P_cv on both sides, or the
-        # inverse is not unique: P / eta(P) and P eta(P) increasing at every breakpoint.
-        g = p / eta
-        h = p * eta
-        if np.any(np.diff(g) <= 0) or np.any(np.diff(h) <= 0):
-            raise InvalidParameterError(
-                "converter efficiency: the map makes SC power non-monotonic in converter power "
-                "(P/eta(P) and P*eta(P) must increase); use a smoother efficiency curve"
-            )
+        check_monotone_map(p, eta, self.name)
         set_(self, "power_breakpoints_w", p)
         set_(self, "efficiency", eta)
+
+    def segments(self):
+        """(slope s [1/W], intercept b [-]) of eta = b + s |P_cv| on each segment of the map
+        (one per pair of breakpoints; beyond the last breakpoint eta is constant)."""
+        return map_segments(self.power_breakpoints_w, self.efficiency)
 
     def eta(self, p_cv):
         """Efficiency at bus-side power p_cv [W] (any sign)."""
@@ -75,3 +72,45 @@ class Converter:
     def kernel_args(self):
         """The arguments of physics.plant_step that describe this converter."""
         return (self.power_breakpoints_w, self.efficiency, self.rated_power_w)
+
+
+def map_segments(p, eta):
+    """Slope s [1/W] and intercept b [-] of eta = b + s P on each segment [p_i, p_i+1]."""
+    s = np.diff(eta) / np.diff(p)
+    return s, eta[:-1] - s * p[:-1]
+
+
+def check_monotone_map(p, eta, name: str = "converter") -> None:
+    """Refuse an efficiency map on which the SC-side power is not a strictly increasing function
+    of the bus-side power over every WHOLE segment (formulations/plant.md, "Assumptions and
+    their guards"). With eta = b + s P on a segment:
+
+    * discharge, P_sc = P / eta: d(P / eta)/dP = b / eta^2, of one sign on the segment: b > 0;
+    * charge, |P_sc| = P eta: d(P eta)/dP = b + 2 s P, linear in P: > 0 at both ends.
+
+    Then P_sc(P_cv) is a bijection of [-rated, rated] onto [P_sc(-rated), P_sc(rated)], its
+    exact per-segment inverse (physics.converter_bus_power) is the only root, and the relaxation's
+    SC-side range and majorant (formulations/convex.md 2.3, 2.4) hold. Checking only at the
+    breakpoints is not enough: a steeply falling segment makes P eta a concave parabola whose top
+    lies inside the segment."""
+    s, b = map_segments(p, eta)
+    for i in range(s.size):
+        where = (
+            f"{name} efficiency: segment {i} ({p[i]:g} W -> {p[i + 1]:g} W, eta {eta[i]:g} -> "
+            f"{eta[i + 1]:g})"
+        )
+        if b[i] <= 0.0:
+            raise InvalidParameterError(
+                f"{where}: d(P/eta)/dP = {b[i]:.4g}/eta^2 <= 0, so the SC discharge power P/eta "
+                "falls as the bus power rises; valid maps have eta_i - s p_i > 0 on every "
+                "segment (let eta rise less steeply)"
+            )
+        for end in (p[i], p[i + 1]):
+            d = b[i] + 2.0 * s[i] * end
+            if d <= 0.0:
+                raise InvalidParameterError(
+                    f"{where}: d(P*eta)/dP = {d:.4g} <= 0 at P = {end:g} W, so the SC charge "
+                    f"power P*eta peaks at P = {-b[i] / (2.0 * s[i]) / 1e3:.4g} kW and falls beyond; "
+                    "valid maps have d(P*eta)/dP = eta + s P > 0 over every whole segment (let "
+                    "eta fall less steeply)"
+                )

@@ -217,6 +217,13 @@ def plant_step(
     p_sc = converter_sc_power(u, p_bp, eta)
     i_sc = _source_current(p_sc, v, r_sc)
     p_int = v * i_sc
+    # the SC window by construction: the limits above keep E_next inside it up to the rounding
+    # of the inverse chain (u -> P_sc -> I_sc); that rounding is taken off here, never more
+    e_next = e - p_int * dt
+    if (e_next < e_min or e_next > e_max) and dt > 0.0:
+        e_next = min(max(e_next, e_min), e_max)
+        p_int = (e - e_next) / dt
+        i_sc = p_int / v
     if p_b == pb_hi:
         i_b = i_hi
     elif p_b == pb_lo:
@@ -246,7 +253,7 @@ def plant_step(
     row[15] = loss_cv
     row[16] = ledger
     row[17] = 1.0 if clipped else 0.0
-    return soc - i_b * dt / q_as, e - p_int * dt
+    return soc - i_b * dt / q_as, e_next
 
 
 @njit(cache=True)

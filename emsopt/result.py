@@ -121,7 +121,10 @@ class Result:
         chem = float((t[:, COL["P_chem"]] * dt).sum())
         objective = chem + p.current_weight * float((i_b**2 * dt).sum())
         res = t[:, COL["ledger_residual"]]
-        scale = float(((np.abs(t[:, COL["P_chem"]]) + np.abs(t[:, COL["P_sc_int"]])) * dt).sum())
+        # relative to the ledger's largest terms (the demand too: where the stores can serve
+        # nothing, a shortfall carries it)
+        scale = float(((np.abs(t[:, COL["P_chem"]]) + np.abs(t[:, COL["P_sc_int"]])
+                        + np.abs(st.P_D)) * dt).sum())  # fmt: skip
         ledger = max(abs(float(res.sum())), float(np.abs(res).max())) / max(scale, 1e-300)
         e_max = p.supercapacitor.energy_max_j
         d_soc = float(self.soc[0] - self.soc[-1])

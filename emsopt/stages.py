@@ -68,6 +68,25 @@ class Stages:
     dt_mode: str = "instant"
     step: float = 20.0
 
+    def __post_init__(self):
+        # what the plant and the bound divide by or sum (formulations/plant.md, "Assumptions
+        # and their guards"): the builders guarantee it; a hand-made Stages is checked here
+        n = np.size(self.dt)
+        for name in ("dt", "ds", "P_D", "P_motor"):
+            a = np.asarray(getattr(self, name), dtype=float)
+            if a.shape != (n,):
+                raise InvalidParameterError(f"stages {name}: {a.size} values for {n} stages")
+            bad = np.flatnonzero(~np.isfinite(a))
+            if bad.size:
+                raise InvalidParameterError(
+                    f"stages {name}: value at stage {bad[0]} is {a[bad[0]]}, not finite"
+                )
+        bad = np.flatnonzero(~(np.asarray(self.dt, dtype=float) > 0))
+        if bad.size:
+            raise InvalidParameterError(
+                f"stages dt: {self.dt[bad[0]]} s at stage {bad[0]}; valid is dt > 0"
+            )
+
     @property
     def n(self) -> int:
         """Number of stages N."""

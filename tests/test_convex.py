@@ -127,10 +127,11 @@ def test_the_energy_aware_battery_bound_holds_along_every_trajectory(scenario):
 
 def test_analytic_converter_pieces_only_where_their_inverse_form_is_equivalent():
     """A map whose charge piece's inverse sigma P^2 + b P stops rising inside the range (here
-    at -40.5 kW of a 200 kW rating) must not use that piece; the majorant still holds."""
+    at 101 kW of a 200 kW rating, where the line 0.9 - 4.4e-6 P would take it) must not use
+    that piece; the majorant still holds."""
     from emsopt.converter import Converter
 
-    conv = Converter(power_breakpoints_w=[0, 9e4, 2e5], efficiency=[0.9, 0.45, 0.5],
+    conv = Converter(power_breakpoints_w=[0, 9e4, 2e5], efficiency=[0.9, 0.5, 0.5],
                      rated_power_w=2e5)  # fmt: skip
     pieces, lo, hi, _, _ = converter_majorant(conv)
     for kind, b, sigma in pieces:

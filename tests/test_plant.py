@@ -160,8 +160,8 @@ def test_any_requests_keep_the_windows_and_balance_the_ledger(requests, brakes, 
     res = emsopt.simulate(prob, emsopt.Plan(np.array(requests), P_brake=np.array(brakes)))
     bat, sc = prob.battery, prob.supercapacitor
     assert res.soc.min() >= bat.soc_min - 1e-12 and res.soc.max() <= bat.soc_max + 1e-12
-    tol = 1e-12 * sc.energy_max_j
-    assert res.e_sc.min() >= sc.energy_min_j - tol and res.e_sc.max() <= sc.energy_upper_j + tol
+    # the SC window holds exactly after every step, by construction (physics.plant_step)
+    assert res.e_sc.min() >= sc.energy_min_j and res.e_sc.max() <= sc.energy_upper_j
     assert res.metrics["ledger_residual"] < 1e-9
     assert np.all(np.abs(res["I_sc"]) <= sc.max_current_a * (1 + 1e-12))
     assert np.all(res["I_B"] <= bat.max_discharge_current_a * (1 + 1e-12))

@@ -55,6 +55,8 @@ INACCURATE_RTOL = 1e-4  # taken off when the solver reports reduced accuracy onl
 # points where other constraints bind made Clarabel stall at reduced accuracy (car-udds: 192
 # iterations, optimal_inaccurate; 38 and optimal with 1e-3 W, for 3e-7 kWh of bound)
 ENVELOPE_OFFSET_W = 1e-3
+# the most hull lines of the converter majorant on one run of consecutive hull edges
+LINES_PER_RUN = 32
 
 
 # ----------------------------------------------------------------------------------------------
@@ -67,10 +69,14 @@ def converter_majorant(converter, samples: int = 4001, tol_w: float = 0.05):
     ``("chg", b, -s)``: g = (sqrt(b^2 + 4 |s| x) - b) / (2 |s|) for x < 0); where it rises,
     g is convex and its concave hull is chords (``("line", a, c)``: g_hat = a x + c).
     An analytic piece is kept only where its efficiency line lies above the map's efficiency
-    on the whole range (exact: both piecewise linear) and a dense sample agrees; the lines are
-    lifted by what a ten times denser sample finds above them plus h^2 / 8 max(-g'', 0)
-    between its points (converter_curvature). Returns (pieces, lo, hi,
-    margin [W], deficit) with deficit the largest g_hat - g on the dense sample [W]."""
+    on the whole range (exact: both piecewise linear) and a dense sample agrees. The lines are
+    hull edges (each above every sample), at most LINES_PER_RUN per run of consecutive edges
+    (where g is concave and no analytic piece holds), each lifted by what g can rise above it
+    on a ten times denser sample: the sample's excess plus h^2 / 8 max(-g'', 0) between its
+    points (converter_curvature). Needs a map that converter.check_monotone_map accepts (the
+    SC-side range [P_sc(-rated), P_sc(rated)] is then the image of the rating). Returns
+    (pieces, lo, hi, margin [W], deficit) with margin the largest lift and deficit the largest
+    g_hat - g on the dense sample [W]."""
     p_bp, eta, p_rated = converter.kernel_args()
     lo = converter_sc_power(-p_rated, p_bp, eta)
     hi = converter_sc_power(p_rated, p_bp, eta)
@@ -95,12 +101,16 @@ def converter_majorant(converter, samples: int = 4001, tol_w: float = 0.05):
             # (P >= -b / (2 sigma), P < b / sigma) and the root is real: on the whole range
             rises = p_rated < (b_m / (2.0 * -s_m) if kind == "chg" else b_m / -s_m)
             real = kind == "dis" or b_m * b_m + 4.0 * -s_m * lo >= 0.0
-            # exact: the piece is the map of the efficiency line b + s P, which majorises the
-            # map iff the line lies above eta on [0, rated] (both piecewise linear: check at
-            # the breakpoints and the rating); the dense sample then only double-checks it
+            # exact: on its own side the piece is the map of the efficiency line b + s P, which
+            # majorises the map iff the line lies above eta on [0, rated]; on the other side
+            # (a "dis" piece at x < 0, a "chg" piece at x > 0) it majorises the map iff
+            # eta(P) (b - s P) <= 1 on [0, rated] (formulations/convex.md 2.4). Both sides are
+            # piecewise linear or quadratic in P: checked at the breakpoints, the rating and
+            # the stationary points, not sampled
             pts = np.append(p_bp[p_bp <= p_rated], p_rated)
             above = np.all(np.interp(pts, p_bp, eta) <= b_m + s_m * pts + 1e-12)
-            if rises and real and above and np.all(val >= g - 1e-9 * p_rated):
+            other = _max_product(p_bp, eta, p_rated, b_m, -s_m) <= 1.0 + 1e-12
+            if rises and real and above and other:
                 pieces.append((kind, b_m, -s_m))
                 values.append(val)
     # hull lines where the analytic pieces do not already follow g
@@ -112,25 +122,88 @@ def converter_majorant(converter, samples: int = 4001, tol_w: float = 0.05):
     hull = _upper_hull(x, y)
     covered = np.min(values, axis=0) if values else np.full(dense.size, np.inf)
     loose = dense[covered - g > tol_w]
-    for i0, i1 in zip(hull[:-1], hull[1:]):
-        if loose.size and np.any((loose >= x[i0]) & (loose <= x[i1])):
-            a = (y[i1] - y[i0]) / (x[i1] - x[i0])
-            pieces.append(("line", a, y[i0] - a * x[i0]))
-    line_vals = [_piece_value(pc, dense) for pc in pieces if pc[0] == "line"]
+    # the hull edges [x_i0, x_i1] (closed) that hold a loose point
+    xh = x[hull]
+    edges = np.unique(np.concatenate((np.searchsorted(xh, loose, side="left") - 1,
+                                      np.searchsorted(xh, loose, side="right") - 1)))  # fmt: skip
+    edges = edges[(edges >= 0) & (edges < hull.size - 1)]
+    # Every hull edge's line lies above every sample, so any subset of them still majorises
+    # the samples; where g is concave and no analytic piece holds, the hull follows g sample
+    # by sample, and a run of consecutive edges is thinned to at most LINES_PER_RUN lines,
+    # within the least tolerance that needs no more: the count grows with the map's
+    # segments, not with its curvature
+    lines = []
+    for run in np.split(edges, np.flatnonzero(np.diff(edges) > 1) + 1):
+        if run.size == 0:
+            continue
+        i0, i1 = hull[run], hull[run + 1]
+        a = (y[i1] - y[i0]) / (x[i1] - x[i0])
+        c = y[i0] - a * x[i0]
+        eps = tol_w
+        keep = _thin_lines(a, c, xh, y[hull], eps)
+        while keep.size > LINES_PER_RUN:
+            eps *= 2.0
+            keep = _thin_lines(a, c, xh, y[hull], eps)
+        lines += [(float(a[j]), float(c[j])) for j in keep]
     margin = 0.0
-    if line_vals:
-        g_hat = np.minimum(np.min(line_vals, axis=0), covered)
-        # between two dense samples (the kinks are among them) g is smooth: it can rise
-        # above a line's chord there by at most h^2 / 8 max(-g'', 0) (converter_curvature:
-        # the map's own second derivative, exact)
+    if lines:
+        # each line is lifted by what g can rise above it between two dense samples (the
+        # kinks are among them): on an interval g <= its chord + h^2 / 8 max(-g'', 0)
+        # (converter_curvature: the map's own second derivative, exact), and chord - line is
+        # linear, so largest at an end
         _, down, _ = converter_curvature(dense, p_bp, eta)
-        between = float(np.max(down * np.diff(dense) ** 2, initial=0.0)) / 8.0
-        margin = max(float(np.max(g - g_hat)), 0.0) + between + 1e-9 * p_rated
-        pieces = [(k, a, c + margin) if k == "line" else (k, a, c) for k, a, c in pieces]
+        bend = down * np.diff(dense) ** 2 / 8.0
+        lifted = []
+        for a_m, c_m in lines:
+            over = g - (a_m * dense + c_m)
+            lift = max(float(np.max(np.maximum(over[:-1], over[1:]) + bend)), 0.0)
+            lift += 1e-9 * p_rated
+            margin = max(margin, lift)
+            lifted.append(("line", a_m, c_m + lift))
+        pieces += lifted
     g_hat = np.min([_piece_value(pc, dense) for pc in pieces], axis=0)
-    if not np.all(g_hat >= g - 1e-6):  # cannot happen by construction; never run without it
+    # cannot happen by construction (rounding aside); never run without it
+    if not np.all(g_hat >= g - 1e-9 * p_rated - 1e-6):
         raise SolverError("convex: the converter majorant lies below the map (a bug)")
     return pieces, lo, hi, margin, float(np.max(g_hat - g))
+
+
+def _max_product(p_bp, eta, p_rated, b, sigma):
+    """max over P in [0, p_rated] of eta(P) (b + sigma P) [-], eta the converter's piecewise
+    linear map (constant beyond its last breakpoint): a quadratic on each piece, so its largest
+    value is at a piece's end or at its stationary point."""
+    pts = np.unique(np.append(p_bp[p_bp < p_rated], p_rated))
+    e = np.interp(pts, p_bp, eta)
+    best = float(np.max(e * (b + sigma * pts)))
+    for p0, p1, e0, e1 in zip(pts[:-1], pts[1:], e[:-1], e[1:]):
+        s = (e1 - e0) / (p1 - p0)  # eta = e0 + s (P - p0); d/dP (eta (b + sigma P)) = 0 at:
+        if s != 0.0 and sigma != 0.0:
+            q = ((s * p0 - e0) * sigma - s * b) / (2.0 * s * sigma)
+            if p0 < q < p1:
+                best = max(best, (e0 + s * (q - p0)) * (b + sigma * q))
+    return best
+
+
+def _thin_lines(a, c, xh, yh, eps):
+    """Indices of the fewest of the lines a x + c (consecutive edges of an upper concave hull
+    with vertices (xh, yh), slopes falling) whose minimum stays within eps [W] of the hull,
+    first and last kept (greedy: from a kept line, the farthest next one whose crossing with
+    it lies within eps of the hull; the excess grows with the distance, so bisection)."""
+    m = a.size
+    keep = [0]
+    i = 0
+    while i < m - 1:
+        lo_j, hi_j = i + 1, m - 1  # lo_j is always acceptable (adjacent edges cross on the hull)
+        while lo_j < hi_j:
+            j = (lo_j + hi_j + 1) // 2
+            xc = (c[j] - c[i]) / (a[i] - a[j]) if a[i] > a[j] else xh[0]
+            if a[i] * xc + c[i] - np.interp(xc, xh, yh) <= eps:
+                lo_j = j
+            else:
+                hi_j = j - 1
+        i = lo_j
+        keep.append(i)
+    return np.array(keep, dtype=int)
 
 
 def _piece_value(piece, x):
@@ -140,7 +213,8 @@ def _piece_value(piece, x):
     if kind == "dis":  # b x / (1 + sigma x)
         return a * x / (1.0 + c * x)
     with np.errstate(invalid="ignore"):  # NaN where the root is not real: the piece fails
-        return (np.sqrt(a * a + 4.0 * c * x) - a) / (2.0 * c)  # "chg"
+        # "chg": (sqrt(a^2 + 4 c x) - a) / (2 c), written free of cancellation (c may be tiny)
+        return 2.0 * x / (a + np.sqrt(a * a + 4.0 * c * x))
 
 
 def _upper_hull(x, y):
