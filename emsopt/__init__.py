@@ -3,6 +3,7 @@
 One route model, one plant, one comparison harness; see DESIGN.md in the repository.
 """
 
+from . import family
 from .battery import Battery
 from .comparison import Comparison, SweepComparison, compare, compare_sweep
 from .converter import Converter
@@ -36,7 +37,7 @@ from .vehicle import Vehicle
 __version__ = "0.1.0"
 
 __all__ = [
-    "Battery", "Comparison", "compare", "compare_sweep", "SweepComparison", "Converter", "EmsoptError", "InfeasibleProblemError",
+    "family", "Battery", "Comparison", "compare", "compare_sweep", "SweepComparison", "Converter", "EmsoptError", "InfeasibleProblemError",
     "InvalidParameterError", "InvalidRouteError", "SolverError", "UnknownNameError",
     "VehicleLimitError", "Gearbox", "get_method", "method_names", "register", "Motor",
     "ParameterSet", "bundled_parameter_sets", "load_parameter_set", "Plan", "PlantState",

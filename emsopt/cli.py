@@ -174,6 +174,23 @@ def cmd_compare(args):
     return 0
 
 
+def cmd_family(args):
+    from .family import parse_seeds, run_family, summary
+
+    seeds = parse_seeds(args.seeds)
+    methods = [x.strip() for x in args.methods.split(",") if x.strip()]
+    per = _method_options(args.option, methods)
+    df = run_family(seeds, methods, out=args.out, kind=args.kind, method_options=per,
+                    scheduler=args.scheduler, workers=args.workers,
+                    threads_per_worker=args.threads, bound=not args.no_bound,
+                    retry_failed=args.retry_failed)  # fmt: skip
+    table = summary(df)
+    print(f"family {args.kind}, {len(seeds)} seeds: gap to the certified bound over the ok rows")
+    print(table.to_string(float_format=lambda v: f"{v:.4f}"))
+    print(f"{len(df)} rows in {args.out}")
+    return 0
+
+
 def cmd_sweep(args):
     from .sweep import sweep
 
@@ -215,6 +232,17 @@ def _progress(i, n, name, result):
     """One line per finished method on stderr (a comparison of every method takes a while)."""
     print(f"  [{i}/{n}] {name:<24} {result.status:<18} {result.solve_time_s:8.2f} s",
           file=sys.stderr, flush=True)  # fmt: skip
+
+
+def _dask_arguments(p, unit: str) -> None:
+    """The options of a table run on Dask (sweep, family): cluster, threads, retry, bound."""
+    p.add_argument("--workers", type=int, default=2, help="local cluster processes (default 2)")
+    p.add_argument("--threads", type=int, default=1, help=f"numba threads per {unit} (default 1)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")  # fmt: skip
+    p.add_argument("--retry-failed", action="store_true", help=f"run failed {unit}s again")
+    p.add_argument("--no-bound", action="store_true",
+                   help="skip the convex bound (no gap_pct)")  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -281,14 +309,27 @@ def build_parser() -> argparse.ArgumentParser:
     pw.add_argument("--out", required=True, metavar="FILE.csv",
                     help="the table, one row per cell, appended as cells finish; a rerun skips "
                     "the cells already in it")  # fmt: skip
-    pw.add_argument("--workers", type=int, default=2, help="local cluster processes (default 2)")
-    pw.add_argument("--threads", type=int, default=1, help="numba threads per cell (default 1)")
-    pw.add_argument("--scheduler", metavar="ADDRESS",
-                    help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")  # fmt: skip
-    pw.add_argument("--retry-failed", action="store_true", help="run failed cells again")
-    pw.add_argument("--no-bound", action="store_true",
-                    help="skip the convex bound (no gap_pct)")  # fmt: skip
+    _dask_arguments(pw, "cell")
     pw.set_defaults(func=cmd_sweep)
+
+    pf = sub.add_parser("family", help="run methods on the seeded problem family on Dask, with "
+                        "gap statistics against the certified bound")  # fmt: skip
+    pf.add_argument("--seeds", default="0:40",
+                    help="seeds: a range (0:200, end excluded), a list (3,7,11) or both "
+                    "(default 0:40)")  # fmt: skip
+    pf.add_argument("--kind", default="mixed", help="mixed (default), bus or car")
+    pf.add_argument(
+        "--methods",
+        default="battery_only,dp,ecms,nlp,convex",
+        help="comma-separated method names (default battery_only,dp,ecms,nlp,convex)",
+    )
+    pf.add_argument("--option", action="append", metavar="METHOD.KEY=VALUE",
+                    help="a method option held fixed in every row")  # fmt: skip
+    pf.add_argument("--out", default="family.csv", metavar="FILE.csv",
+                    help="the table, one row per seed and method; a rerun skips the rows already "
+                    "in it (default family.csv)")  # fmt: skip
+    _dask_arguments(pf, "row")
+    pf.set_defaults(func=cmd_family)
     return parser
 
 

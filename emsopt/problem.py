@@ -132,6 +132,19 @@ class PowerSplitProblem:
         return p_batt + min(cv.rated_power_w, cv.bus_power(p_sc))
 
     def _check_static_feasibility(self):
+        from .methods.convex import battery_energy_shortfall
+
+        short, k = battery_energy_shortfall(self)
+        if short > 0:
+            st = self.stages
+            where = "the route's end" if k >= st.n else f"stage {k} (at {st.s[k]:.0f} m)"
+            raise InfeasibleProblemError(
+                f"infeasible: the battery's SoC window {self.battery.soc_min:.3g}.."
+                f"{self.soc_batt_initial:.3g} (from the initial SoC down) cannot supply the "
+                f"chemical energy the route needs by {where}, even with the SC emptied: short "
+                f"by at least {short / 3.6e6:.3g} kWh; a higher initial SoC, a lower soc_min, "
+                "a larger battery or a shorter route would be needed"
+            )
         p_max = self.max_deliverable_power_w()
         over = np.flatnonzero(self.stages.P_D > p_max)
         if over.size:

@@ -31,6 +31,7 @@ from .powertrain import Powertrain
 from .route import Route
 
 KINDS = ("position", "time")
+STAGE_COUNT_RTOL = 1e-6  # time stages: a remainder below this fraction of dt joins the last stage
 DT_MODES = ("instant", "average")
 
 
@@ -224,7 +225,10 @@ def time_kinematics(route: Route, dt: float = 1.0) -> dict:
         raise InvalidParameterError(f"dt: got {dt!r}, valid is a stage duration > 0 s")
     T, S, V = route.timeline()
     total = T[-1]
-    n = max(1, math.ceil(total / dt - 1e-9))
+    # a relative tolerance: a timeline that ends a rounding error past a whole number of stages
+    # (8071.0000000167 s at dt = 1 s) gets no sub-microsecond last stage; the last stage may be
+    # up to 1e-6 dt longer than dt instead
+    n = max(1, math.ceil(total / dt - STAGE_COUNT_RTOL))
     tb = np.minimum(np.arange(n + 1) * dt, total)
     tb[-1] = total
     i = np.clip(np.searchsorted(T, tb, side="right") - 1, 0, T.size - 2)

@@ -38,7 +38,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import EmsoptError, InvalidParameterError
+from .errors import EmsoptError, InfeasibleProblemError, InvalidParameterError
 
 KEY_COLUMNS = ("cell_id", "scenario", "method")
 TAIL_COLUMNS = ("bound_J", "bound_error", "error", "cell_wall_s", "worker")
@@ -168,14 +168,14 @@ def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1) -> dict:
         import numba
 
         numba.set_num_threads(min(numba_threads, numba.config.NUMBA_NUM_THREADS))
-        from .scenario import load_scenario
         from .solve import solve
 
-        problem = load_scenario(cell.scenario, dict(cell.overrides)).problem()
+        problem = cell_problem(cell.scenario, cell.overrides)
         result = solve(problem, cell.method, **dict(cell.options))
     except (EmsoptError, ArithmeticError, ValueError, RuntimeError) as exc:
         row["error"] = _error_text(exc)
-        row["status"] = "error"
+        # a problem (or a method) that proves there is no feasible trajectory is a result
+        row["status"] = "infeasible" if isinstance(exc, InfeasibleProblemError) else "error"
         row["cell_wall_s"] = time.perf_counter() - t0
         return row
     lb = result.lower_bound_J
@@ -197,14 +197,25 @@ def _error_text(exc) -> str:
     return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
 
 
+def cell_problem(scenario: str, overrides: tuple):
+    """The problem of a cell: a scenario (bundled name or file) with its overrides, or a
+    problem of the seeded family, named ``family:KIND:SEED`` (emsopt.family)."""
+    if scenario.startswith("family:"):
+        from .family import random_problem
+
+        _, kind, seed = scenario.split(":")
+        return random_problem(int(seed), kind)
+    from .scenario import load_scenario
+
+    return load_scenario(scenario, dict(overrides)).problem()
+
+
 def problem_bound(scenario: str, overrides: tuple, problem=None) -> tuple:
     """(bound [J] or None, error text) of one cell problem: the convex relaxation's certified
     bound. In a sweep it is a task of its own, once per problem, ahead of the cells."""
     try:
         if problem is None:
-            from .scenario import load_scenario
-
-            problem = load_scenario(scenario, dict(overrides)).problem()
+            problem = cell_problem(scenario, overrides)
         from .methods.convex import lower_bound
 
         return lower_bound(problem), ""
@@ -292,7 +303,8 @@ def _plain(v):
 class _Progress:
     """A one-line progress bar on stderr: done / total, failures, elapsed, estimate."""
 
-    def __init__(self, total, skipped, enabled):
+    def __init__(self, total, skipped, enabled, label="sweep"):
+        self.label = label
         self.total, self.done, self.failed = total, 0, 0
         self.skipped, self.enabled = skipped, enabled
         self.t0 = time.perf_counter()
@@ -309,7 +321,7 @@ class _Progress:
         eta = el / self.done * (self.total - self.done)
         bar = "#" * int(30 * self.done / self.total)
         start, end = ("\r", "\n" if last else "") if self.tty else ("", "\n")
-        print(f"{start}sweep [{bar:<30}] {self.done}/{self.total} cells, {self.failed} failed, "
+        print(f"{start}{self.label} [{bar:<30}] {self.done}/{self.total} cells, {self.failed} failed, "
               f"{el:5.0f} s, ~{eta:4.0f} s left", end=end, file=sys.stderr, flush=True)  # fmt: skip
 
 
@@ -332,21 +344,32 @@ def sweep(scenarios, methods, parameters=None, *, out, method_options=None, sche
         retry_failed: run again the cells whose earlier row records an error.
         progress: a progress bar on stderr.
     """
+    cells = grid_cells(scenarios, methods, parameters, method_options, bound)
+    return run_cells(cells, out=out, scheduler=scheduler, workers=workers,
+                     threads_per_worker=threads_per_worker, bound=bound,
+                     retry_failed=retry_failed, progress=progress)  # fmt: skip
+
+
+def run_cells(cells, *, out, scheduler=None, workers: int = 2, threads_per_worker: int = 1,
+              bound: bool = True, retry_failed: bool = False, progress: bool = True,
+              label: str = "sweep"):  # fmt: skip
+    """Run cells on Dask into the table ``out`` (resumable; see the module doc) and return
+    their rows in the cells' order (a pandas DataFrame). ``sweep`` and ``emsopt.family``
+    call it with their own cells."""
     import pandas as pd
 
     if int(workers) < 1 or int(threads_per_worker) < 1:
-        raise InvalidParameterError("sweep: workers and threads_per_worker must be >= 1")
-    cells = grid_cells(scenarios, methods, parameters, method_options, bound)
+        raise InvalidParameterError(f"{label}: workers and threads_per_worker must be >= 1")
     keys = sorted(dict.fromkeys(k for c in cells for k in c.parameters()))
     table = Table(out, keys)
     done = table.finished(retry_failed)
     todo = [c for c in cells if c.cell_id not in done]
     if progress:
-        print(f"sweep: {len(cells)} cells, {len(cells) - len(todo)} already in {table.path}, "
+        print(f"{label}: {len(cells)} cells, {len(cells) - len(todo)} already in {table.path}, "
               f"{len(todo)} to run", file=sys.stderr)  # fmt: skip
     if todo:
         _run_on_dask(todo, table, scheduler, int(workers), int(threads_per_worker), bound,
-                     _Progress(len(todo), len(cells) - len(todo), progress))  # fmt: skip
+                     _Progress(len(todo), len(cells) - len(todo), progress, label))  # fmt: skip
     df = pd.read_csv(table.path, dtype={"cell_id": str, "error": str, "worker": str})
     df["error"] = df["error"].fillna("")
     df = df.drop_duplicates("cell_id", keep="last")

@@ -1,5 +1,8 @@
+import os
+
 import numpy as np
 import pytest
+from hypothesis import settings
 
 import emsopt
 from emsopt.battery import Battery
@@ -9,6 +12,11 @@ from emsopt.motor import Motor
 from emsopt.powertrain import Powertrain
 from emsopt.supercapacitor import Supercapacitor
 from emsopt.vehicle import Vehicle
+
+# property tests are derandomized in CI (a failure there reproduces); random elsewhere
+settings.register_profile("ci", derandomize=True)
+if os.environ.get("CI") == "true":
+    settings.load_profile("ci")
 
 
 def simple_powertrain(

@@ -8,8 +8,9 @@ they refuse is skipped (``hypothesis.assume``), never tested against a weaker ru
 
 * ``converters``: 2 to 6 breakpoints, the last one from 0.3 to 1.5 times the rating (20 to
   300 kW), so the map may end inside the rating or beyond it; efficiency starting in 0.5..0.99
-  and stepping by -0.35..+0.25 per breakpoint (clipped to 0.3..1), so steeply falling and
-  rising segments both occur and the whole-segment monotonicity check is what filters.
+  and stepping by -0.75..+0.25 per breakpoint (clipped to 0.2..1), so steeply falling and
+  rising segments both occur (issue 19's 0.97 -> 0.24 among them) and the whole-segment
+  monotonicity check is what filters.
 * ``batteries``: the bus pack (180 cells in series) with 2 to 6 SoC breakpoints, cell OCV
   2.6..3.8 V in any order (non-monotone tables are accepted by the loader, so they are drawn),
   cell resistance 0.3..6 mOhm, discharge limit 300..1500 A, charge limit 1..700 A, window
@@ -50,7 +51,7 @@ def converters(draw):
     assume(np.all(np.diff(p) > 1.0))
     eta = [draw(hs.floats(0.5, 0.99))]
     for _ in range(n - 1):
-        eta.append(min(max(eta[-1] + draw(hs.floats(-0.35, 0.25)), 0.3), 1.0))
+        eta.append(min(max(eta[-1] + draw(hs.floats(-0.75, 0.25)), 0.2), 1.0))
     try:
         return Converter(rated, p, np.array(eta))
     except EmsoptError:

@@ -103,10 +103,13 @@ def test_the_majorant_lies_above_the_map_and_its_size_follows_the_segments(conv)
 
     pieces, lo, hi, _, _ = converter_majorant(conv)
     p_bp, eta, rated = conv.kernel_args()
-    x = np.linspace(lo, hi, 160_001)
-    g = np.array([converter_bus_power(v, p_bp, eta) for v in x])
+    # on the FORWARD map (not through the inverse the majorant is built on): every bus-side
+    # power u of the rating gives an SC-side x = P_sc(u) inside [lo, hi] with g_hat(x) >= u
+    u = np.linspace(-rated, rated, 160_001)
+    x = np.array([converter_sc_power(v, p_bp, eta) for v in u])
+    assert np.all((x >= lo - 1e-9 * rated) & (x <= hi + 1e-9 * rated))
     g_hat = np.min([_piece_value(pc, x) for pc in pieces], axis=0)
-    assert np.all(g_hat >= g - 1e-9 * rated)
+    assert np.all(g_hat >= u - 1e-9 * rated)
     assert len(pieces) <= 2 * (LINES_PER_RUN + 2) * p_bp.size
     for kind, b, sigma in pieces:
         if kind != "line":
@@ -141,3 +144,21 @@ def test_the_cli_refuses_the_map_in_one_line(tmp_path, capsys):
     assert code == 2
     assert err.count("\n") == 0 and "converter efficiency: segment 6" in err
     assert "d(P*eta)/dP" in err
+
+
+@pytest.mark.parametrize(
+    "field, value, match",
+    [("dt", [1.0, 0.0, 1.0], "stages dt: 0.0 s at stage 1"),
+     ("dt", [1.0, -2.0, 1.0], "stages dt: -2.0 s at stage 1"),
+     ("P_D", [1.0, np.nan, 1.0], "stages P_D: value at stage 1 is nan"),
+     ("ds", [1.0, np.inf, 1.0], "stages ds: value at stage 1 is inf"),
+     ("P_motor", [1.0, 2.0], "stages P_motor: 2 values for 3 stages")],
+)  # fmt: skip
+def test_hand_made_stages_are_checked(field, value, match):
+    """What the plant and the bound divide by or sum: refused in a hand-made Stages."""
+    route = emsopt.from_profile([0.0, 30.0], [10.0, 10.0])
+    st = emsopt.build_stages(route, emsopt.load_parameter_set("bus").to_powertrain(),
+                             kind="time", dt=1.0)  # fmt: skip
+    assert st.n == 3
+    with pytest.raises(emsopt.InvalidParameterError, match=match.replace(".", r"\.")):
+        type(st)(**{**st.__dict__, field: np.array(value)})

@@ -12,7 +12,7 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as hs
 from strategies import problems
 
@@ -134,3 +134,45 @@ def test_the_issue_19_map_is_refused_and_an_accepted_steep_map_keeps_the_bound(t
 
     pieces = converter_majorant(pt.converter)[0]
     assert len(pieces) <= 2 * LINES_PER_RUN * (len(bp) - 1)
+
+
+@settings(max_examples=60, deadline=None, derandomize=os.environ.get("CI") == "true")
+@given(tail=hs.floats(0.0, 1.0), charge_w=hs.floats(0.0, 1.0), start=hs.floats(0.25, 0.9),
+       terminal=hs.sampled_from(["full", "sustain", "free"]))  # fmt: skip
+def test_the_bound_holds_where_issue_19_broke_it(tail, charge_w, start, terminal):
+    """The defect's own setting, over accepted maps: the issue's converter with its last
+    efficiency drawn from the steepest fall the guard accepts (d(P eta)/dP -> 0 at 200 kW) to
+    flat, a battery that takes 1 A of charge, a downhill run and a stop; the issue's policy
+    (regeneration to the SC, then charging it at a random power) and dp."""
+    from emsopt.readers import from_profile
+    from emsopt.stages import build_stages
+
+    bp = [0, 2e3, 5e3, 10e3, 25e3, 50e3, 200e3]
+    # from the issue's 0.2426 to flat: below 0.5543 ((7/3) eta - 1.2933 = 0, d(P eta)/dP = 0
+    # at 200 kW) the guard refuses the map, and only the maps it accepts are tested; a weaker
+    # guard would let the issue's maps through to this test
+    last = 0.2 + tail * (0.97 - 0.2)
+    try:
+        pt = emsopt.load_parameter_set("bus").copy_with({
+            "converter.Efficiency [-]": [0.85, 0.90, 0.93, 0.95, 0.965, 0.97, last],
+            "converter.Efficiency power breakpoints [W]": bp,
+            "battery.Maximum charge current [A]": 1.0,
+        }).to_powertrain()  # fmt: skip
+    except emsopt.InvalidParameterError:
+        assert last < 0.5544, f"a monotone map refused (last efficiency {last})"
+        assume(False)
+    route = from_profile([0.0, 300.0, 310.0], [10.0, 10.0, 0.0], grade=[-0.1] * 3,
+                         dwell_s=[0, 0, 60.0])  # fmt: skip
+    problem = emsopt.PowerSplitProblem(build_stages(route, pt, kind="time", dt=1.0), pt, 0.8,
+                                       start, terminal_sc=terminal)  # fmt: skip
+    results = [
+        emsopt.simulate(problem, RegenToSC(charge_w * 200e3)),
+        emsopt.solve(problem, "dp", grid_points=201),
+    ]
+    sc = problem.supercapacitor
+    for r in results:
+        assert np.all((r.e_sc >= sc.energy_min_j) & (r.e_sc <= sc.energy_upper_j))
+    lb = lower_bound(problem)
+    for r in results:
+        if r.feasible:
+            assert lb <= r.objective_J * (1 + 1e-9), (r.method, lb, r.objective_J)

@@ -170,8 +170,13 @@ def test_a_grid_too_coarse_for_a_stage_names_the_stage():
 
 def test_an_unreachable_terminal_target_names_the_stage():
     prob = unreachable_full_sc_problem()
-    with pytest.raises(InfeasibleProblemError, match=r"stage \d+.*terminal condition 'full'"):
-        emsopt.solve(prob, "dp", grid_points=101)
+    # the stage and the condition, and (issue 12) not "use a finer grid" where the relaxation
+    # proves that no policy meets it
+    with pytest.raises(
+        InfeasibleProblemError, match=r"stage \d+.*terminal condition 'full'.*relaxation proves"
+    ) as err:
+        emsopt.solve(prob, "dp", grid_points=101)  # fmt: skip
+    assert "use a finer grid" not in str(err.value)
 
 
 @pytest.mark.parametrize(

@@ -21,16 +21,21 @@ def lap():
 
 def test_ecms_meets_the_terminal_condition_near_the_bound(lap):
     fresh = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
-    assert emsopt.solve(fresh, "ecms").info["guess_from"] == "1.0"  # no relaxation solved yet
-    lb = lower_bound(lap)  # solves the relaxation: its dual becomes the first guess
+    first = emsopt.solve(fresh, "ecms")  # solves the relaxation alone for its dual itself
+    assert first.info["guess_from"] == "convex dual"
+    lb = lower_bound(lap)
     r = emsopt.solve(lap, "ecms")
+    assert r.objective_J == first.objective_J  # the same whatever ran before (issue 12)
     assert r.status == "ok" and lap.terminal_ok(r.e_sc[-1])
     assert lb <= r.objective_J <= 1.01 * lb
     assert r.info["guess_from"] == "convex dual" and 0.8 < r.info["first_guess"] < 1.3
-    # the factor found is (to the bisection's tolerance) the smallest that meets the condition
-    s0 = r.info["s0"]
-    below = simulate(lap, ECMSPolicy(s0 * (1 - 5e-3), False))  # tolerance 1e-3
+    # the bracket's factor is (to the bisection's tolerance) the smallest that meets the
+    # condition, and the factor used is no worse than it
+    s_min = r.info["smallest_meeting_s0"]
+    below = simulate(lap, ECMSPolicy(s_min * (1 - 5e-3), False))  # tolerance 1e-3
     assert below.status == "terminal_violated"
+    at_min = simulate(lap, ECMSPolicy(s_min, False))
+    assert at_min.feasible and r.objective_J <= at_min.objective_J
 
 
 def test_a_dynamic_costate_also_meets_the_condition(lap):

@@ -95,14 +95,24 @@ def test_static_infeasibility_names_the_stage():
 
 
 def test_running_out_of_battery_is_a_violation_with_the_stage():
+    # 3 MJ of demand; the battery's window holds 2.7 MJ, the SC 0.6 MJ more: feasible with
+    # the SC's help, a violation for a plan that leaves it out
     pt = simple_powertrain()
-    prob = one_stage_problem(pt, 100e3, dt=10.0, soc=0.12, n=5)
+    prob = one_stage_problem(pt, 100e3, dt=10.0, soc=0.125, n=3)
     res = emsopt.simulate(prob, emsopt.Plan(np.zeros(prob.n)))
     assert res.status == "infeasible"
     k = res.metrics["first_violation_stage"]
     assert k is not None and res["shortfall"][k] > 0
     assert res.soc.min() >= 0.1 - 1e-12
     assert "VIOLATION" in res.summary()
+
+
+def test_a_route_that_needs_more_energy_than_the_window_holds_is_refused_at_once():
+    """5 MJ of demand against 2.2 MJ in the battery's window and 0.6 MJ in the SC: refused
+    at construction, for every method, with the shortfall in kWh (issue 12)."""
+    pt = simple_powertrain()
+    with pytest.raises(emsopt.InfeasibleProblemError, match=r"short by at least 0\.[5-6]\d* kWh"):
+        one_stage_problem(pt, 100e3, dt=10.0, soc=0.12, n=5)
 
 
 def test_terminal_condition_is_checked(simple):

@@ -147,3 +147,19 @@ def test_too_fast_for_the_motor_in_every_gear_is_a_vehicle_limit(car):
     for cap in (False, True):
         with pytest.raises(emsopt.VehicleLimitError, match="maximum speed"):
             build_stages(route, car, kind="time", cap_demand=cap)
+
+
+def test_time_stages_get_no_sliver_from_a_rounding_remainder(bus):
+    """A 1 s cycle whose timeline ends 1.67e-8 s past a whole second (issue 12: a
+    17-nanosecond last stage) has whole stages only; a real remainder still gets its stage."""
+    from emsopt.stages import time_kinematics
+
+    t = np.arange(0.0, 41.0)
+    t[-1] += 1.67e-8
+    v = np.concatenate([np.linspace(0, 10, 11), np.full(19, 10.0), np.linspace(10, 0, 11)])
+    route = emsopt.from_cycle(t, v)
+    kin = time_kinematics(route, 1.0)
+    assert kin["dt"].size == 40 and kin["dt"].min() >= 1.0 - 1e-12
+    t[-1] = 40.25
+    kin = time_kinematics(emsopt.from_cycle(t, v), 1.0)
+    assert kin["dt"].size == 41 and kin["dt"][-1] == pytest.approx(0.25)

@@ -152,11 +152,16 @@ def converter_majorant(converter, samples: int = 4001, tol_w: float = 0.05):
         # (converter_curvature: the map's own second derivative, exact), and chord - line is
         # linear, so largest at an end
         _, down, _ = converter_curvature(dense, p_bp, eta)
-        bend = down * np.diff(dense) ** 2 / 8.0
+        h = np.diff(dense)
+        bend = down * h**2 / 8.0
         lifted = []
         for a_m, c_m in lines:
             over = g - (a_m * dense + c_m)
-            lift = max(float(np.max(np.maximum(over[:-1], over[1:]) + bend)), 0.0)
+            # also g <= g_j+1 on the interval (g rises) and the line >= its left end (a > 0):
+            # g - l <= over_j+1 + a h, finite where the curvature is not (a map at the
+            # guard's limit, d(P eta)/dP -> 0 at a segment's end)
+            per = np.minimum(np.maximum(over[:-1], over[1:]) + bend, over[1:] + abs(a_m) * h)
+            lift = max(float(np.max(per)), 0.0)
             lift += 1e-9 * p_rated
             margin = max(margin, lift)
             lifted.append(("line", a_m, c_m + lift))
@@ -333,6 +338,34 @@ def _chem_floor(w, duration, kappa):
     return np.where(ok, t * source_current(p, 1.0, kappa), w)
 
 
+def battery_energy_shortfall(problem):
+    """(shortfall [J], stage k): how much more chemical energy the route needs from the
+    battery before stage k than its SoC window can hold, at the stage where that is largest;
+    shortfall <= 0 where no such proof exists. Valid for every feasible trajectory (no upper
+    bound on the objective is used): z_k >= the least chemical energy that covers the demand
+    before stage k once the SC has given all it can (_chem_floor), and z_k <= Phi(s_k) +
+    delta <= Phi(soc_min) + delta, delta <= (1/2Q) max|dVoc/dSoC| I_max^2 sum dt^2 (the
+    plant takes Voc at the stage start; soc_band, formulations/convex.md 2c). Needs Voc
+    rising with SoC (else (0, 0): no proof)."""
+    bat, st, sc = problem.battery, problem.stages, problem.supercapacitor
+    bp, voc_t = bat.soc_breakpoints, bat.ocv_table_v
+    if np.any(np.diff(voc_t) < 0):
+        return 0.0, 0
+    s0 = float(problem.soc_batt_initial)
+    _, phi = _soc_grid_energy(bat, s0, 201)
+    kappa, _ = battery_kappa(bat, bat.soc_min, bat.soc_max)
+    e_lo = sc.energy_min_j - 1e-6 * sc.energy_max_j
+    w_d = np.concatenate(([0.0], np.cumsum(st.P_D * st.dt)))  # demand before stage k [J]
+    t = np.concatenate(([0.0], np.cumsum(st.dt)))
+    z_lo = _chem_floor(w_d - (problem.e_sc_initial - e_lo), t, kappa)
+    i_max = max(bat.max_discharge_current_a, bat.max_charge_current_a)
+    lip = float(np.max(np.abs(np.diff(voc_t) / np.diff(bp))))
+    delta = lip * i_max**2 * float(np.sum(st.dt**2)) / (2.0 * bat.capacity_as)
+    excess = z_lo - (float(phi[0]) + delta)  # phi[0] = Phi(soc_min), the window's most
+    k = int(np.argmax(excess))
+    return float(excess[k]), k
+
+
 def soc_band(problem, upper_bound_J: float = np.inf, passes: int = 3):
     """(s_lo, s_hi): bounds on the battery SoC at the start of every stage (arrays of length N)
     that hold for every feasible plant trajectory whose objective is at most upper_bound_J
@@ -350,6 +383,13 @@ def soc_band(problem, upper_bound_J: float = np.inf, passes: int = 3):
     Each pass takes the slopes L_j on the previous pass's band. The inverse of Phi is rounded
     outward to a fine grid. None of this is an approximation: every plant trajectory with
     J <= upper_bound_J lies inside the band. Full window where Voc does not rise with SoC."""
+    key = ("soc_band", float(upper_bound_J), int(passes))
+    if key not in problem._cache:
+        problem._cache[key] = _soc_band(problem, upper_bound_J, passes)
+    return problem._cache[key]
+
+
+def _soc_band(problem, upper_bound_J, passes):
     bat, st, sc = problem.battery, problem.stages, problem.supercapacitor
     n, lo, hi = st.n, bat.soc_min, bat.soc_max
     s0 = float(problem.soc_batt_initial)
@@ -588,7 +628,7 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
     p_bp, eta, rated = conv.kernel_args()
     lo = converter_sc_power(-rated, p_bp, eta)
     hi = converter_sc_power(rated, p_bp, eta)
-    s_lo, s_hi = soc_band(problem, upper_bound_J)
+    s_lo, s_hi = soc_band(problem, upper_bound_J)  # cached per problem and upper bound
     kappas = np.array([battery_kappa(bat, a, b)[0] for a, b in zip(s_lo, s_hi)])
     socs = np.unique(np.concatenate((np.linspace(bat.soc_min, bat.soc_max, 201),
                                      bat.soc_breakpoints)))  # fmt: skip
@@ -758,14 +798,19 @@ class Relaxation:
         self.terminal = terminal
         obj = self.h @ self.q  # chemical energy [MJ]
         c_i = problem.current_weight
-        if c_i > 0:  # c_I I^2 >= c_I (P_chem / Voc_max)^2
-            obj = obj + (c_i * P0 / self.voc_max**2) * (self.h @ cp.square(self.q))
         self.joint = bool(joint) and not parametric
         if self.joint:  # P_chem >= the per-stage convexified battery-through-converter cost
             rows, a_j, b_j = joint_envelope(problem, upper_bound_J=upper_bound_J)
             keep = rows < n
             rows, a_j, b_j = rows[keep], a_j[keep], b_j[keep]
             cons.append(self.q[rows] >= cp.multiply(a_j, self.p_sc[rows]) + b_j / P0)
+        if c_i > 0:  # c_I I^2 = c_I (P_chem / Voc)^2 >= c_I (P_chem / Voc_max,k)^2
+            if self.joint:  # the largest Voc over each stage's SoC band (2c), else the window's
+                s_lo, s_hi = soc_band(problem, upper_bound_J)  # cached per problem and upper bound
+                voc_k = np.array([battery_kappa(bat, a, b)[1] for a, b in zip(s_lo, s_hi)])[:n]
+            else:
+                voc_k = np.full(n, self.voc_max)
+            obj = obj + cp.sum(cp.multiply(c_i * P0 / voc_k**2 * self.h, cp.square(self.q)))
         self.cp_problem = cp.Problem(cp.Minimize(obj), cons)
 
     def set_data(self, p_d, brake_cap, dt, e0, e_term, kappa):
@@ -866,6 +911,7 @@ def plan_upper_bound(problem, solver: str = "CLARABEL") -> float:
         relax = Relaxation(problem, problem.n, joint=False)
         relax.solve(solver)
         problem._cache.setdefault(("convex_lower_bound", solver, False), _bound(relax))
+        _remember_dual(problem, relax)
         res = simulate(problem, _tracking_plan(problem, relax), method="convex")
         problem._cache[key] = res.objective_J if res.feasible else np.inf
     return problem._cache[key]
@@ -878,10 +924,24 @@ def _tracking_plan(problem, relax):
 
 
 def _remember_dual(problem, relax) -> None:
-    """Keep the mean |multiplier| of the SC energy balance (J/J) for ecms's first guess."""
+    """Keep the mean |multiplier| of the SC energy balance (J/J) of the relaxation ALONE
+    (the same value whichever call solved it first; ecms's first guess, sc_dual)."""
     dual = relax.balance.dual_value
-    if dual is not None and np.all(np.isfinite(dual)):
+    if not relax.joint and dual is not None and np.all(np.isfinite(dual)):
         problem._cache["convex_sc_dual"] = float(np.mean(np.abs(dual)))
+
+
+def sc_dual(problem, solver: str = "CLARABEL") -> float | None:
+    """The relaxation alone's mean |multiplier| of the SC energy balance (J/J), solved here
+    if no call has solved it for this problem yet (None where the solver gives no finite
+    dual). A function of the problem only: a caller's result never depends on call order."""
+    if "convex_sc_dual" not in problem._cache:
+        relax = Relaxation(problem, problem.n, joint=False)
+        relax.solve(solver)
+        problem._cache.setdefault(("convex_lower_bound", solver, False), _bound(relax))
+        _remember_dual(problem, relax)
+        problem._cache.setdefault("convex_sc_dual", None)
+    return problem._cache["convex_sc_dual"]
 
 
 def _bound(relax) -> float:

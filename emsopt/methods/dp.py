@@ -380,13 +380,33 @@ def converter_segments(p_bp, eta):
     return s, b, 1.0 / b, inv_2s, t_dis, t_chg
 
 
+def energy_grid(problem, points: int) -> np.ndarray:
+    """The uniform SC energy grid [J] of about ``points`` points over the window, with the
+    terminal target on it exactly: the window's ends (``full`` ends at the top, ``free`` at
+    the bottom, both ends are grid points) or, under ``sustain``, the initial energy, which is
+    then a grid point with the window's bottom (the top grid point lies less than one spacing
+    below the window's top). A target off the grid would make every DP path end above it and
+    pay for energy it does not need (issue 12: dp up to 0.11 % worse than battery_only)."""
+    sc = problem.supercapacitor
+    lo, hi, e0 = sc.energy_min_j, sc.energy_upper_j, problem.e_sc_initial
+    if problem.terminal_sc != "sustain" or e0 <= lo or e0 >= hi:
+        return np.linspace(lo, hi, points)
+    n1 = min(max(1, round((e0 - lo) / (hi - lo) * (points - 1))), points - 2)
+    h = (e0 - lo) / n1
+    n2 = max(1, math.floor((hi - e0) / h + 1e-9))
+    grid = e0 + h * np.arange(-n1, n2 + 1)
+    grid[0], grid[n1] = lo, e0  # exact, not rounded
+    grid[-1] = min(grid[-1], hi)
+    return grid
+
+
 class SCGrid:
     """The SC energy grid of a problem and its constant SC/converter arguments."""
 
     def __init__(self, problem, points: int):
         sc = problem.supercapacitor
-        self.points = integer("dp: grid_points", points, minimum=3)
-        self.e = np.linspace(sc.energy_min_j, sc.energy_upper_j, self.points)
+        self.e = energy_grid(problem, integer("dp: grid_points", points, minimum=3))
+        self.points = int(self.e.size)
         conv = problem.powertrain.converter
         p_bp, eta, p_rated = conv.kernel_args()
         self.sc_args = (
@@ -431,6 +451,19 @@ def battery_along(problem, soc_nominal, k0: int = 0, k_end: int | None = None):
         )  # fmt: skip
     hi -= BATTERY_MARGIN * np.abs(hi)
     return voc, rb, lo, hi
+
+
+def _convex_nominal(problem):
+    """The battery SoC along the relaxation alone's plan simulated in the plant: a nominal SoC
+    for a first pass whose battery-only nominal left no feasible path (a battery that
+    battery-only empties, which the SC's help would spare). Raises InfeasibleProblemError where
+    the relaxation proves the problem infeasible."""
+    from ..simulate import simulate
+    from .convex import Relaxation, _tracking_plan
+
+    relax = Relaxation(problem, problem.n, joint=False)
+    relax.solve()
+    return simulate(problem, _tracking_plan(problem, relax)).soc[:-1]
 
 
 def solve_on_grid(problem, grid: SCGrid, battery, *, k0=0, e0=None, k_end=None,
@@ -546,6 +579,7 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
         raise InvalidParameterError(f"dp: rtol={rtol!r}; valid is a finite number >= 0")
     t0 = time.perf_counter()
     soc_nominal = simulate(problem, Plan(np.zeros(problem.n))).soc[:-1]
+    retried = False
     coarse_points = integer("dp: coarse_points", coarse_points, minimum=0)
     if coarse_points in (1, 2):
         raise InvalidParameterError(f"dp: coarse_points={coarse_points}; valid: 0 (none) or >= 3")
@@ -558,8 +592,25 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
         if converged and not final:
             continue
         bar = Progress(problem.n, f"dp pass {it + 1} ({on.points} points)", bool(progress))
-        sol = solve_on_grid(problem, on, battery_along(problem, soc_nominal),
-                            store_maps=store_maps and on is grid, progress=bar)  # fmt: skip
+        try:
+            sol = solve_on_grid(problem, on, battery_along(problem, soc_nominal),
+                                store_maps=store_maps and on is grid, progress=bar)  # fmt: skip
+        except InfeasibleProblemError as exc:
+            if it > 0 or retried:
+                raise
+            # the battery-only nominal SoC can empty a battery the SC would spare: start
+            # again from the relaxation's plan (or its proof that nothing is feasible)
+            try:
+                retried, soc_nominal = True, _convex_nominal(problem)
+            except InfeasibleProblemError:
+                msg = str(exc).split("; use a finer grid")[0]
+                raise InfeasibleProblemError(
+                    f"{msg}; the convex relaxation proves that no policy has a feasible "
+                    "trajectory either (a finer grid would not help: check the terminal "
+                    "condition, the windows and the limits)"
+                ) from None
+            sol = solve_on_grid(problem, on, battery_along(problem, soc_nominal),
+                                store_maps=store_maps and on is grid, progress=bar)  # fmt: skip
         transitions += sol["transitions"]
         sim = simulate(problem, Plan(sol["P_cv"]))
         history.append({"grid_points": on.points, "predicted_J": sol["cost"],
@@ -582,6 +633,7 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
     sol = passes[best]
     elapsed = time.perf_counter() - t0
     info = {
+        "first_nominal": "convex plan" if retried else "battery only",
         "grid_points": grid.points, "grid_resolution_J": grid.resolution_j,
         "iterations": len(history), "converged": converged, "history": history,
         "chosen_pass": best + 1, "transitions": transitions,

@@ -27,6 +27,7 @@ from ._heuristic import KernelPolicy
 from .aecms import feasible_interval, minimise_hamiltonian
 
 SHORTFALL = COL["shortfall"]
+MAX_FACTOR_RATIO = 1e6  # the bracket's largest factor, relative to the first guess
 ARCS = ("reset", "none")
 
 
@@ -79,13 +80,18 @@ class ECMSPolicy(KernelPolicy):
 
 
 def dual_guess(problem) -> float | None:
-    """The convex relaxation's multipliers of the SC energy balance, averaged (J/J), where
-    the relaxation has already been solved for this problem (``convex`` or the bound of
-    ``compare``); None otherwise (the shooting then starts from 1.0 and costs no solve)."""
-    return problem._cache.get("convex_sc_dual")
+    """The convex relaxation's multipliers of the SC energy balance, averaged (J/J): solved
+    here where it has not been for this problem (the relaxation alone, cached), so that the
+    result never depends on what ran before on the same problem object (issue 12)."""
+    from .convex import sc_dual
+
+    try:
+        return sc_dual(problem)  # an infeasible relaxation proves the problem infeasible: raised
+    except SolverError:  # no relaxation to learn from: the shooting starts from 1.0
+        return None
 
 
-def build(problem, *, s0, costate, arcs, max_shots, tolerance):
+def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots):
     if costate not in ("constant", "dynamic"):
         raise InvalidParameterError(
             f"ecms: costate={costate!r}; valid: 'constant' or 'dynamic' (PMP's costate equation)"
@@ -94,6 +100,7 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance):
         raise InvalidParameterError(f"ecms: arcs={arcs!r}; valid: {', '.join(ARCS)}")
     reset = arcs == "reset"
     shots = integer("ecms: max_shots", max_shots, minimum=4)
+    search_shots = integer("ecms: search_shots", search_shots, minimum=0)
     dynamic = costate == "dynamic"
     if s0 is not None and not (isinstance(s0, int | float) and math.isfinite(s0) and s0 > 0):
         raise InvalidParameterError(f"ecms: s0={s0!r}; valid is a finite factor > 0 (or None)")
@@ -113,6 +120,9 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance):
     e_req = problem.e_sc_terminal_min - tol
     misses_seen = []  # (factor, final energy above the requirement [J]) of the missing runs
 
+    i_col, chem_col = COL["I_B"], COL["P_chem"]
+    objective = {}  # factor -> simulated objective [J] of the runs that meet the condition
+
     def run(s):
         """One shot: (meets the terminal condition, final energy above the requirement [J]
         or NaN when the battery could not cover the demand)."""
@@ -121,6 +131,9 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance):
                             out)  # fmt: skip
         status = "infeasible" if short > 0 else ("ok" if e_end >= e_req else "terminal_violated")
         tried.append((s, status))
+        if status == "ok":
+            objective[s] = float(np.dot(out[:, chem_col] + problem.current_weight
+                                        * out[:, i_col] ** 2, st.dt))  # fmt: skip
         above = e_end - e_req if short <= 0 else np.nan
         if status != "ok":
             misses_seen.append((s, above))
@@ -146,16 +159,19 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance):
     else:
         for _ in range(shots):
             lo = hi
-            hi = hi * (1.0 + grow)
+            # beyond 1e6 x the guess the rule already charges the SC whenever it can
+            hi = min(hi * (1.0 + grow), guess * MAX_FACTOR_RATIO)
             grow *= 2.0
             ok, _, status = run(hi)
-            if ok:
+            if ok or hi >= guess * MAX_FACTOR_RATIO:
                 break
-        else:
+        if not ok:
+            why = ("the battery cannot cover the demand on that run" if status == "infeasible"
+                   else "even the dearest SC energy leaves the SC short of it at the end")  # fmt: skip
             raise SolverError(
                 f"ecms: no initial factor in {guess:.4g}..{hi:.4g} meets the terminal condition "
-                f"'{problem.terminal_sc}' ({len(tried)} shots, last status {status}); the "
-                "problem may need a preview the Hamiltonian rule cannot give"
+                f"'{problem.terminal_sc}' ({len(tried)} shots: {why}); the Hamiltonian rule "
+                "cannot charge the SC in time on this route (dp or nlp can, where feasible)"
             )
     # shrink to the smallest factor that meets the condition. The misses' final energies are
     # informative (short of the requirement by a measurable amount), the meets' may saturate
@@ -185,8 +201,39 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance):
                 hi, up = mid, False
             else:
                 lo, up = mid, True
-    policy = ECMSPolicy(hi, dynamic, reset)
-    policy.info = {"s0": hi, "costate": costate, "arcs": arcs, "first_guess": guess,
+    # PMP with a terminal inequality: the factor's multiplier is zero where the condition
+    # does not bind (always under "free", whose floor is the window's, which the plant keeps
+    # anyway), so the smallest meeting factor is optimal only where it binds. Among the
+    # meeting factors, the one of least simulated objective: a golden-section search in
+    # log s over [smallest meeting factor (or the guess / 64), guess x 8]
+    a_lo = math.log(hi if lo is not None else guess / 64.0)
+    a_hi = max(math.log(guess * 8.0), a_lo + math.log(8.0))
+    best_s = hi
+
+    def cost(a):
+        s_ = math.exp(a)
+        if s_ not in objective:
+            run(s_)
+        return objective.get(s_, np.inf)
+
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    x1, x2 = a_hi - g * (a_hi - a_lo), a_lo + g * (a_hi - a_lo)
+    f1, f2 = cost(x1), cost(x2)
+    for _ in range(search_shots):
+        if f1 <= f2:
+            a_hi, x2, f2 = x2, x1, f1
+            x1 = a_hi - g * (a_hi - a_lo)
+            f1 = cost(x1)
+        else:
+            a_lo, x1, f1 = x1, x2, f2
+            x2 = a_lo + g * (a_hi - a_lo)
+            f2 = cost(x2)
+    if objective:
+        best_s = min(objective, key=objective.get)
+    searched = best_s != hi
+    policy = ECMSPolicy(best_s, dynamic, reset)
+    policy.info = {"s0": best_s, "smallest_meeting_s0": hi, "searched": searched,
+                   "costate": costate, "arcs": arcs, "first_guess": guess,
                    "guess_from": source, "shots": len(tried),
                    "bracket_rel_width": None if lo is None else (hi - lo) / hi}  # fmt: skip
     return policy
@@ -201,8 +248,8 @@ register(
     options={
         "s0": (
             None,
-            "first guess of the initial factor (None: the convex dual where the "
-            "relaxation was solved for this problem, else 1.0)",
+            "first guess of the initial factor (None: the dual of the relaxation alone, "
+            "solved here unless a call already did for this problem; 1.0 where it fails)",
         ),
         "costate": ("constant", "'constant' or 'dynamic' (ds/dt = s dP_int/dE)"),
         "arcs": (
@@ -212,6 +259,12 @@ register(
         ),
         "max_shots": (40, "closed-loop runs at most per phase (bracket, then shrinking)"),
         "tolerance": (1e-3, "relative width of the final bracket of s0"),
+        "search_shots": (
+            16,
+            "golden-section steps over the meeting factors for the least simulated "
+            "objective (0: the smallest meeting factor, optimal where the terminal "
+            "condition binds)",
+        ),
     },
     formulation="ecms.md",
 )

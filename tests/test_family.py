@@ -1,0 +1,131 @@
+"""The methods' claims on a seeded subset of the problem family (emsopt.family), not only on
+the bundled scenarios (issue 12): the bound below every feasible result and random feasible
+plans; dp never infeasible where another method is feasible; dp at 1001 points not beaten by
+the heuristics (1e-6 relative) nor by the continuous optimisers beyond its grid's resolution;
+results independent of call order; no "ok" with the terminal condition missed."""
+
+import numpy as np
+import pytest
+
+import emsopt
+from emsopt.errors import EmsoptError, InfeasibleProblemError
+from emsopt.family import draws, parse_seeds, random_problem
+from emsopt.methods.convex import lower_bound
+
+MAX_STAGES = 150  # small problems: the subset runs in a few minutes
+N_SEEDS = 40
+HEURISTICS = ("battery_only", "aecms", "power_filter")  # dp must beat them to 1e-6
+OPTIMISERS = ("ecms", "convex")  # continuous decisions: dp within its grid's resolution
+GRID_RTOL = 1e-3
+
+
+def _subset():
+    seeds, s = [], 0
+    while len(seeds) < N_SEEDS:
+        try:
+            if random_problem(s).n <= MAX_STAGES:
+                seeds.append(s)
+        except InfeasibleProblemError:
+            pass
+        s += 1
+    return seeds
+
+
+SEEDS = _subset()
+
+
+def test_the_family_is_deterministic_and_varied():
+    a, b = random_problem(7), random_problem(7)
+    assert np.array_equal(a.stages.P_D, b.stages.P_D) and a.terminal_sc == b.terminal_sc
+    assert draws(7) == draws(7) and draws(7) != draws(8)
+    kinds = {draws(s)["stage_kind"] for s in SEEDS} | {draws(s)["terminal_sc"] for s in SEEDS}
+    assert kinds >= {"position", "time", "sustain", "full", "free"}
+    assert {draws(s)["vehicle"] for s in SEEDS} == {"bus", "car"}
+    assert {draws(s, "car")["vehicle"] for s in range(5)} == {"car"}
+
+
+def test_bad_seeds_and_kinds_are_refused():
+    with pytest.raises(emsopt.InvalidParameterError, match="seed"):
+        random_problem(-1)
+    with pytest.raises(emsopt.InvalidParameterError, match="kind"):
+        random_problem(1, "truck")
+    assert parse_seeds("0:3,7,2") == [0, 1, 2, 7]
+    for bad in ("3:1", "a", "0:99999999999"):
+        with pytest.raises(emsopt.InvalidParameterError, match="family seeds"):
+            parse_seeds(bad)
+
+
+def _run(problem, method, **opts):
+    try:
+        return emsopt.solve(problem, method, **opts)
+    except EmsoptError as exc:  # infeasible, or a method that fails (recorded, not feasible)
+        return exc
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_claims_hold_on_the_family(seed):
+    problem = random_problem(seed)
+    results = {m: _run(problem, m) for m in ("dp", *HEURISTICS, *OPTIMISERS)}
+    rng = np.random.default_rng(seed)
+    rated = problem.powertrain.converter.rated_power_w
+    for i in range(3):
+        plan = emsopt.Plan(rng.uniform(-1, 1, problem.n) * rated * (0.05, 0.3, 1.0)[i])
+        results[f"random plan {i}"] = emsopt.simulate(problem, plan, method=f"random {i}")
+    feasible = {m: r for m, r in results.items() if not isinstance(r, Exception) and r.feasible}
+    for m, r in feasible.items():  # "ok" means the terminal condition is met
+        assert problem.terminal_ok(r.e_sc[-1]), m
+    try:
+        lb = lower_bound(problem)
+    except InfeasibleProblemError:
+        assert not feasible, list(feasible)
+        return
+    for m, r in feasible.items():
+        assert lb <= r.objective_J + 1e-9 * abs(r.objective_J), (m, lb, r.objective_J)
+    if "dp" not in feasible:
+        assert not feasible, f"dp: {results['dp']}; feasible: {list(feasible)}"
+        return
+    j_dp = feasible["dp"].objective_J
+    for m, r in feasible.items():
+        if m == "dp":
+            continue
+        rtol = GRID_RTOL if m in OPTIMISERS else 1e-6
+        assert j_dp <= r.objective_J + rtol * abs(r.objective_J), (m, j_dp, r.objective_J)
+
+
+@pytest.mark.parametrize("seed", SEEDS[:4])
+def test_results_do_not_depend_on_call_order(seed):
+    """ecms, dp and convex on a fresh problem and on one that has already seen the bound and
+    the other methods: the same objective to the last bit."""
+    fresh = {m: _run(random_problem(seed), m) for m in ("ecms", "dp", "convex")}
+    used = random_problem(seed)
+    try:
+        lower_bound(used)
+    except EmsoptError:
+        pass
+    for m in ("convex", "dp", "ecms"):
+        again = _run(used, m)
+        if isinstance(fresh[m], Exception):
+            assert isinstance(again, Exception), m
+        else:
+            assert again.objective_J == fresh[m].objective_J, m
+
+
+def test_emsopt_family_cli_writes_one_row_per_seed_and_method_and_resumes(tmp_path, capsys):
+    from emsopt.cli import main
+
+    out = tmp_path / "fam.csv"
+    argv = ["family", "--seeds", "0:2,5", "--methods", "battery_only,dp", "--out", str(out),
+            "--workers", "1"]  # fmt: skip
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "battery_only" in text and "gap_median_pct" in text and "infeasible" in text
+    import pandas as pd
+
+    df = pd.read_csv(out)
+    assert len(df) == 6 and sorted(set(df["seed"])) == [0, 1, 5]
+    assert set(df.columns) >= {"status", "objective_J", "bound_J", "gap_pct", "solve_time_s",
+                               "error"}  # fmt: skip
+    assert main(argv) == 0  # a rerun skips the finished rows
+    assert "6 already in" in capsys.readouterr().err
+    df2 = pd.read_csv(out)
+    assert len(df2) == 6 and df2["cell_id"].is_unique
