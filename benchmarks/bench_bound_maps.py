@@ -4,8 +4,8 @@ time of the default bound (two solves, band and joint envelope) on the issue's s
 The route: 300 m downhill at 10 % and 10 m/s, a stop with a 60 s dwell, 1 s time stages; the
 bundled bus with its battery's charge current limited to 1 A and the SC starting at 25 %,
 terminal "full" (with --laps N > 1: N laps of it from standstill). Maps: the bundled one; the issue's map with its last efficiency raised until
-it is accepted (0.6, and 0.56: d(P eta)/dP = 0.013 at 200 kW, the steepest fall the guard
-lets through); a wavy 7-segment map. Each bound is timed warm (numba compiled, best of 3).
+it is accepted (0.6; 0.56: d(P eta)/dP = 0.013 at 200 kW; 0.5545: 5e-4, at the guard's
+edge); a wavy 7-segment map. Each bound is timed warm (numba compiled, best of 3).
 
     python benchmarks/bench_bound_maps.py [--laps 1,6]
 """
@@ -25,6 +25,7 @@ MAPS = {
     "bundled bus": None,
     "issue map, last eta 0.6": (BP, [0.85, 0.90, 0.93, 0.95, 0.965, 0.97, 0.6]),
     "issue map, last eta 0.56": (BP, [0.85, 0.90, 0.93, 0.95, 0.965, 0.97, 0.56]),
+    "issue map, last eta 0.5545": (BP, [0.85, 0.90, 0.93, 0.95, 0.965, 0.97, 0.5545]),
     "wavy": ([0, 5e3, 15e3, 30e3, 60e3, 90e3, 140e3, 200e3],
              [0.6, 0.9, 0.8, 0.95, 0.85, 0.97, 0.9, 0.93]),
 }  # fmt: skip
@@ -51,8 +52,8 @@ def main():
     ap.add_argument("--laps", default="1,6")
     args = ap.parse_args()
     lower_bound(problem(None, 1))  # compile the kernels once
-    print(f"{'map':28s} {'stages':>6s} {'pieces':>6s} {'margin W':>9s} {'bound s':>8s} "
-          f"{'bound kWh':>10s}")  # fmt: skip
+    print(f"{'map':28s} {'stages':>6s} {'pieces':>6s} {'lift W':>9s} {'deficit W':>9s} "
+          f"{'bound s':>8s} {'bound kWh':>10s}")  # fmt: skip
     for laps in (int(x) for x in args.laps.split(",")):
         for name, mapping in MAPS.items():
             best = float("inf")
@@ -61,9 +62,9 @@ def main():
                 t0 = time.perf_counter()
                 lb = lower_bound(pr)
                 best = min(best, time.perf_counter() - t0)
-            pieces, _, _, margin, _ = converter_majorant(pr.powertrain.converter)
-            print(f"{name:28s} {pr.n:6d} {len(pieces):6d} {margin:9.3g} {best:8.3f} "
-                  f"{lb / 3.6e6:10.5f}")  # fmt: skip
+            pieces, _, _, margin, deficit = converter_majorant(pr.powertrain.converter)
+            print(f"{name:28s} {pr.n:6d} {len(pieces):6d} {margin:9.3g} {deficit:9.4g} "
+                  f"{best:8.3f} {lb / 3.6e6:10.5f}")  # fmt: skip
 
 
 if __name__ == "__main__":

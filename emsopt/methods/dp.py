@@ -598,8 +598,10 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
         except InfeasibleProblemError as exc:
             if it > 0 or retried:
                 raise
-            # the battery-only nominal SoC can empty a battery the SC would spare: start
-            # again from the relaxation's plan (or its proof that nothing is feasible)
+            # the battery-only nominal SoC can empty a battery the SC would spare, and the
+            # coarse grid's steps can be too large for a stage's narrow feasible range: start
+            # again from the relaxation's plan on the fine grid (or from its proof that
+            # nothing is feasible)
             try:
                 retried, soc_nominal = True, _convex_nominal(problem)
             except InfeasibleProblemError:
@@ -609,8 +611,11 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
                     "trajectory either (a finer grid would not help: check the terminal "
                     "condition, the windows and the limits)"
                 ) from None
+            if on is coarse:  # a coarse grid can miss what the fine one holds: iterate there
+                on, coarse = grid, None
+                plan_grids[:] = [grid] * len(plan_grids)
             sol = solve_on_grid(problem, on, battery_along(problem, soc_nominal),
-                                store_maps=store_maps and on is grid, progress=bar)  # fmt: skip
+                                store_maps=store_maps, progress=bar)  # fmt: skip
         transitions += sol["transitions"]
         sim = simulate(problem, Plan(sol["P_cv"]))
         history.append({"grid_points": on.points, "predicted_J": sol["cost"],
@@ -634,6 +639,7 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
     elapsed = time.perf_counter() - t0
     info = {
         "first_nominal": "convex plan" if retried else "battery only",
+        "coarse_used": coarse is not None,
         "grid_points": grid.points, "grid_resolution_J": grid.resolution_j,
         "iterations": len(history), "converged": converged, "history": history,
         "chosen_pass": best + 1, "transitions": transitions,
