@@ -52,11 +52,6 @@ class Converter:
         set_(self, "power_breakpoints_w", p)
         set_(self, "efficiency", eta)
 
-    def segments(self):
-        """(slope s [1/W], intercept b [-]) of eta = b + s |P_cv| on each segment of the map
-        (one per pair of breakpoints; beyond the last breakpoint eta is constant)."""
-        return map_segments(self.power_breakpoints_w, self.efficiency)
-
     def eta(self, p_cv):
         """Efficiency at bus-side power p_cv [W] (any sign)."""
         return np.interp(np.abs(p_cv), self.power_breakpoints_w, self.efficiency)

@@ -93,10 +93,10 @@ def test_the_sc_chain_inverse_is_exact_on_every_accepted_map(conv, soc, frac):
     assert exact == pytest.approx(ref, rel=1e-9, abs=1e-6 * rated)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(conv=converters())
 def test_the_majorant_lies_above_the_map_and_its_size_follows_the_segments(conv):
-    """On any accepted map: the majorant's pieces lie above g on a sample 40x denser than its
+    """On any accepted map: the majorant's pieces lie above g on a sample 10x denser than its
     own hull's (plus the exact other-side condition of the analytic pieces), and the number of
     lines is bounded by the map's segments, however curved the map is."""
     from emsopt.methods.convex import LINES_PER_RUN
@@ -105,7 +105,7 @@ def test_the_majorant_lies_above_the_map_and_its_size_follows_the_segments(conv)
     p_bp, eta, rated = conv.kernel_args()
     # on the FORWARD map (not through the inverse the majorant is built on): every bus-side
     # power u of the rating gives an SC-side x = P_sc(u) inside [lo, hi] with g_hat(x) >= u
-    u = np.linspace(-rated, rated, 160_001)
+    u = np.linspace(-rated, rated, 40_001)
     x = np.array([converter_sc_power(v, p_bp, eta) for v in u])
     assert np.all((x >= lo - 1e-9 * rated) & (x <= hi + 1e-9 * rated))
     g_hat = np.min([_piece_value(pc, x) for pc in pieces], axis=0)

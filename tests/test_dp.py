@@ -147,8 +147,10 @@ def test_policy_is_small_integers_and_maps_are_masked():
     prob = lap_problem(terminal_sc="full", soc_sc_initial=0.5)
     r = emsopt.solve(prob, "dp", grid_points=81, coarse_points=0, store_maps=True)
     policy, ctg = r.info["policy"], r.info["cost_to_go_J"]
-    assert policy.dtype == np.int16 and policy.shape == (prob.n, 81)
-    assert ctg.shape == (prob.n + 1, 81)
+    g = r.info["grid_points"]  # about 81: the grid is anchored at the initial energy
+    assert abs(g - 81) <= 2
+    assert policy.dtype == np.int16 and policy.shape == (prob.n, g)
+    assert ctg.shape == (prob.n + 1, g)
     assert np.isnan(ctg[-1, :-1]).all() and ctg[-1, -1] == 0.0  # only "full" ends the route
     assert np.array_equal(np.isnan(ctg[1:-1]), policy[1:] < 0)
     assert not np.isinf(ctg[~np.isnan(ctg)]).any()
@@ -194,3 +196,22 @@ def test_an_unreachable_terminal_target_names_the_stage():
 def test_bad_dp_options(method, options, match):
     with pytest.raises(InvalidParameterError, match=match):
         emsopt.solve(lap_problem(), method, **options)
+
+
+@pytest.mark.parametrize("terminal", ["sustain", "full", "free"])
+@pytest.mark.parametrize("soc_sc", [0.25, 0.3711, 0.8, 1.0])
+def test_the_grid_holds_the_start_and_the_target_exactly(terminal, soc_sc):
+    """Issue 12: the initial energy and the terminal target are grid points (not rounded),
+    the grid is uniform and inside the window."""
+    from emsopt.methods.dp import energy_grid
+
+    prob = lap_problem(terminal_sc=terminal, soc_sc_initial=soc_sc)
+    sc = prob.supercapacitor
+    g = energy_grid(prob, 201)
+    assert abs(g.size - 201) <= 2  # n1 rounded: the spacing within 1 % of the plain one
+    assert g[0] >= sc.energy_min_j and g[-1] <= sc.energy_upper_j
+    assert np.ptp(np.diff(g)) <= 1e-9 * sc.energy_max_j
+    assert prob.e_sc_initial in g
+    target = {"sustain": prob.e_sc_initial, "full": sc.energy_upper_j,
+              "free": sc.energy_min_j}[terminal]  # fmt: skip
+    assert target in g

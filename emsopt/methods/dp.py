@@ -382,21 +382,30 @@ def converter_segments(p_bp, eta):
 
 def energy_grid(problem, points: int) -> np.ndarray:
     """The uniform SC energy grid [J] of about ``points`` points over the window, with the
-    terminal target on it exactly: the window's ends (``full`` ends at the top, ``free`` at
-    the bottom, both ends are grid points) or, under ``sustain``, the initial energy, which is
-    then a grid point with the window's bottom (the top grid point lies less than one spacing
-    below the window's top). A target off the grid would make every DP path end above it and
-    pay for energy it does not need (issue 12: dp up to 0.11 % worse than battery_only)."""
+    initial energy and the terminal target on it exactly (issue 12): the initial energy is a
+    grid point, and so is the window's bottom (``sustain``, whose target is the initial energy,
+    and ``free``, whose target is the bottom) or its top (``full``); the other end of the
+    window lies less than one spacing beyond the last grid point. A target off the grid made
+    every DP path end above it and pay for energy it did not need (dp up to 0.11 % worse than
+    battery_only), and a start off the grid could leave no grid point within a short stage's
+    reach."""
     sc = problem.supercapacitor
     lo, hi, e0 = sc.energy_min_j, sc.energy_upper_j, problem.e_sc_initial
-    if problem.terminal_sc != "sustain" or e0 <= lo or e0 >= hi:
+    if e0 <= lo or e0 >= hi:
         return np.linspace(lo, hi, points)
-    n1 = min(max(1, round((e0 - lo) / (hi - lo) * (points - 1))), points - 2)
-    h = (e0 - lo) / n1
-    n2 = max(1, math.floor((hi - e0) / h + 1e-9))
-    grid = e0 + h * np.arange(-n1, n2 + 1)
-    grid[0], grid[n1] = lo, e0  # exact, not rounded
-    grid[-1] = min(grid[-1], hi)
+    top = problem.terminal_sc == "full"
+    span = hi - e0 if top else e0 - lo  # the anchored side, from e0 to its window end
+    n1 = min(max(1, round(span / (hi - lo) * (points - 1))), points - 2)
+    h = span / n1
+    n2 = max(1, math.floor((hi - lo - span) / h + 1e-9))
+    steps = np.arange(-n1, n2 + 1) if not top else np.arange(-n2, n1 + 1)
+    grid = e0 + h * steps
+    if top:
+        grid[n2], grid[-1] = e0, hi  # exact, not rounded
+        grid[0] = max(grid[0], lo)
+    else:
+        grid[0], grid[n1] = lo, e0
+        grid[-1] = min(grid[-1], hi)
     return grid
 
 
