@@ -277,6 +277,12 @@ def run_plan(
         )  # fmt: skip
 
 
+def objective_j(out, dt, current_weight):
+    """The problem's objective [J] of plant rows ``out`` (plant_step's columns) over stages of
+    duration dt [s]: sum (P_chem + c_I I_B^2) dt (DESIGN section 4)."""
+    return float(np.dot(out[:, COL["P_chem"]] + current_weight * out[:, COL["I_B"]] ** 2, dt))
+
+
 @njit(cache=True)
 def sc_internal_power_de(u, e, c, r_sc, p_bp, eta):
     """d P_sc_int / d E [W/J] at a fixed bus-side request u [W] (the SC terminal power is then

@@ -902,9 +902,17 @@ def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
 def plan_upper_bound(problem, solver: str = "CLARABEL") -> float:
     """The simulated objective [J] of the plan of the relaxation without the joint envelope:
     a feasible plant trajectory, so the optimum is no larger (np.inf when the plan is not
-    feasible). soc_band restricts the joint envelope to trajectories no worse than it. Cached
-    per problem; also caches that relaxation's bound."""
-    key = ("convex_upper_bound", solver)
+    feasible). soc_band restricts the joint envelope to trajectories no worse than it."""
+    res = relaxation_plan(problem, solver)
+    return res.objective_J if res.feasible else np.inf
+
+
+def relaxation_plan(problem, solver: str = "CLARABEL"):
+    """The Result of the relaxation alone's plan (its SC energy tracked) in the plant: the
+    first pass of the default bound, and the nominal SoC dp falls back to. Cached per problem;
+    also caches that relaxation's bound and dual. Raises InfeasibleProblemError where the
+    relaxation proves the problem infeasible."""
+    key = ("convex_relaxation_plan", solver)
     if key not in problem._cache:
         from ..simulate import simulate
 
@@ -912,8 +920,7 @@ def plan_upper_bound(problem, solver: str = "CLARABEL") -> float:
         relax.solve(solver)
         problem._cache.setdefault(("convex_lower_bound", solver, False), _bound(relax))
         _remember_dual(problem, relax)
-        res = simulate(problem, _tracking_plan(problem, relax), method="convex")
-        problem._cache[key] = res.objective_J if res.feasible else np.inf
+        problem._cache[key] = simulate(problem, _tracking_plan(problem, relax), method="convex")
     return problem._cache[key]
 
 

@@ -463,16 +463,14 @@ def battery_along(problem, soc_nominal, k0: int = 0, k_end: int | None = None):
 
 
 def _convex_nominal(problem):
-    """The battery SoC along the relaxation alone's plan simulated in the plant: a nominal SoC
-    for a first pass whose battery-only nominal left no feasible path (a battery that
-    battery-only empties, which the SC's help would spare). Raises InfeasibleProblemError where
-    the relaxation proves the problem infeasible."""
-    from ..simulate import simulate
-    from .convex import Relaxation, _tracking_plan
+    """The battery SoC along the relaxation alone's plan simulated in the plant (the default
+    bound's first pass, convex.relaxation_plan): a nominal SoC for a first pass whose
+    battery-only nominal left no feasible path (a battery that battery-only would empty,
+    which the SC's help spares). Raises InfeasibleProblemError where the relaxation proves
+    the problem infeasible."""
+    from .convex import relaxation_plan
 
-    relax = Relaxation(problem, problem.n, joint=False)
-    relax.solve()
-    return simulate(problem, _tracking_plan(problem, relax)).soc[:-1]
+    return relaxation_plan(problem).soc[:-1]
 
 
 def solve_on_grid(problem, grid: SCGrid, battery, *, k0=0, e0=None, k_end=None,

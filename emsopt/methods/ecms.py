@@ -21,7 +21,7 @@ from numba import njit
 
 from .._validate import integer
 from ..errors import InvalidParameterError, SolverError
-from ..physics import COL, NCOL, plant_step, sc_internal_power, sc_internal_power_de
+from ..physics import COL, NCOL, objective_j, plant_step, sc_internal_power, sc_internal_power_de
 from . import register
 from ._heuristic import KernelPolicy
 from .aecms import feasible_interval, minimise_hamiltonian
@@ -120,7 +120,6 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots):
     e_req = problem.e_sc_terminal_min - tol
     misses_seen = []  # (factor, final energy above the requirement [J]) of the missing runs
 
-    i_col, chem_col = COL["I_B"], COL["P_chem"]
     objective = {}  # factor -> simulated objective [J] of the runs that meet the condition
 
     def run(s):
@@ -132,8 +131,7 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots):
         status = "infeasible" if short > 0 else ("ok" if e_end >= e_req else "terminal_violated")
         tried.append((s, status))
         if status == "ok":
-            objective[s] = float(np.dot(out[:, chem_col] + problem.current_weight
-                                        * out[:, i_col] ** 2, st.dt))  # fmt: skip
+            objective[s] = objective_j(out, st.dt, problem.current_weight)
         above = e_end - e_req if short <= 0 else np.nan
         if status != "ok":
             misses_seen.append((s, above))
