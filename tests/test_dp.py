@@ -199,7 +199,7 @@ def test_bad_dp_options(method, options, match):
 
 
 @pytest.mark.parametrize("terminal", ["sustain", "full", "free"])
-@pytest.mark.parametrize("soc_sc", [0.25, 0.3711, 0.8, 1.0])
+@pytest.mark.parametrize("soc_sc", [0.25, 0.25 + 1e-14, 0.2512, 0.3711, 0.8, 1.0 - 1e-14, 1.0])
 def test_the_grid_holds_the_start_and_the_target_exactly(terminal, soc_sc):
     """Issue 12: the initial energy and the terminal target are grid points (not rounded),
     the grid is uniform and inside the window."""
@@ -214,4 +214,5 @@ def test_the_grid_holds_the_start_and_the_target_exactly(terminal, soc_sc):
     assert prob.e_sc_initial in g
     target = {"sustain": prob.e_sc_initial, "full": sc.energy_upper_j,
               "free": sc.energy_min_j}[terminal]  # fmt: skip
-    assert target in g
+    # on the grid, or (a start within half a spacing of it) the start is the grid's end
+    assert target in g or abs(target - prob.e_sc_initial) < 0.5 * (g[1] - g[0])

@@ -395,16 +395,24 @@ def energy_grid(problem, points: int) -> np.ndarray:
         return np.linspace(lo, hi, points)
     top = problem.terminal_sc == "full"
     span = hi - e0 if top else e0 - lo  # the anchored side, from e0 to its window end
-    n1 = min(max(1, round(span / (hi - lo) * (points - 1))), points - 2)
-    h = span / n1
-    n2 = max(1, math.floor((hi - lo - span) / h + 1e-9))
+    plain = (hi - lo) / (points - 1)
+    # n1 steps over the anchored side: the spacing stays within 0.5..1.5 x the plain one (a
+    # start within half a spacing of its end is the grid's end itself: n1 = 0), so the grid
+    # has at most about 2 points per plain one whatever the start (no unbounded grid)
+    n1 = min(round(span / plain), points - 1)
+    h = span / n1 if n1 > 0 else plain
+    n2 = max(0, math.floor((hi - lo - span) / h + 1e-9))  # the other side: what fits
     steps = np.arange(-n1, n2 + 1) if not top else np.arange(-n2, n1 + 1)
     grid = e0 + h * steps
     if top:
-        grid[n2], grid[-1] = e0, hi  # exact, not rounded
+        grid[n2] = e0  # exact, not rounded
+        if n1 > 0:
+            grid[-1] = hi
         grid[0] = max(grid[0], lo)
     else:
-        grid[0], grid[n1] = lo, e0
+        grid[n1] = e0
+        if n1 > 0:
+            grid[0] = lo
         grid[-1] = min(grid[-1], hi)
     return grid
 
