@@ -110,7 +110,7 @@ def _stop_and_go(rng, vehicle, duration_s):
         v_all += leg.tolist()
         g_all += [grade] * leg.size
     v, g = np.array(v_all), np.array(g_all)
-    # the trace scaled in time to the drawn duration: keep whole legs, then cut
+    # cut to the drawn duration; a cut inside a leg brakes to a stop
     n = int(min(v.size, max(duration_s, 10)))
     v, g = v[:n], g[:n]
     if v[-1] > 0.0:  # cut inside a leg: brake to a stop at 1 m/s2

@@ -943,10 +943,7 @@ def sc_dual(problem, solver: str = "CLARABEL") -> float | None:
     if no call has solved it for this problem yet (None where the solver gives no finite
     dual). A function of the problem only: a caller's result never depends on call order."""
     if "convex_sc_dual" not in problem._cache:
-        relax = Relaxation(problem, problem.n, joint=False)
-        relax.solve(solver)
-        problem._cache.setdefault(("convex_lower_bound", solver, False), _bound(relax))
-        _remember_dual(problem, relax)
+        relaxation_plan(problem, solver)  # solves the relaxation alone once and keeps its dual
         problem._cache.setdefault("convex_sc_dual", None)
     return problem._cache["convex_sc_dual"]
 
