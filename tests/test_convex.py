@@ -187,6 +187,7 @@ def test_every_trajectory_lies_in_its_soc_band_and_above_the_joint_envelope(scen
     wide = soc_band(prob)
     j_ub = plan_upper_bound(prob)
     rows, a, b = joint_envelope(prob, upper_bound_J=j_ub)
+    rows_i, a_i, b_i = joint_envelope(prob, upper_bound_J=j_ub, coordinate="internal")
     checked = 0
     for r in comp.results:
         if not r.feasible:
@@ -197,8 +198,82 @@ def test_every_trajectory_lies_in_its_soc_band_and_above_the_joint_envelope(scen
         if r.objective_J <= j_ub:
             env = a * r["P_sc"][rows] + b
             assert np.all(env <= r["P_chem"][rows] + 1e-6), r.method
+            env = a_i * r["P_sc_int"][rows_i] + b_i  # the same in the SC internal power (2b')
+            assert np.all(env <= r["P_chem"][rows_i] + 1e-6), r.method
             checked += 1
     assert checked >= 2  # at least dp and the convex plan
+
+
+@pytest.mark.parametrize("scenario", ["bus-vecto-urban", "car-udds"])
+def test_the_internal_power_envelope_lies_below_the_cost_at_every_sc_energy(scenario):
+    """2b': on a dense grid of SC internal power and SC energy over the whole window (other
+    points than the envelope's samples), at the least R / Voc^2 of each stage's SoC band, every
+    line lies below the least chemical power the battery needs for the P_sc that P_int gives
+    at that energy (P_sc = P_int - R C P_int^2 / 2E)."""
+    from emsopt.methods.convex import joint_envelope, plan_upper_bound, soc_band
+    from emsopt.physics import converter_bus_power, converter_sc_power
+
+    prob = emsopt.load_scenario(scenario).problem()
+    sc, bat = prob.supercapacitor, prob.battery
+    j_ub = plan_upper_bound(prob)
+    rows, a, b = joint_envelope(prob, upper_bound_J=j_ub, coordinate="internal")
+    with pytest.raises(ValueError, match="coordinate"):
+        joint_envelope(prob, coordinate="bus")
+    s_lo, s_hi = soc_band(prob, j_ub)
+    p_bp, eta, rated = prob.powertrain.converter.kernel_args()
+    lo, hi = converter_sc_power(-rated, p_bp, eta), converter_sc_power(rated, p_bp, eta)
+    rc = sc.esr_ohm * sc.capacitance_f
+    socs = np.linspace(bat.soc_min, bat.soc_max, 201)
+    i_c = bat.max_charge_current_a
+    floor = np.min(-i_c * bat.ocv(socs) - bat.resistance(socs) * i_c**2)
+    checked = 0
+    for e in np.linspace(sc.energy_min_j, sc.energy_upper_j, 7):
+        p_int = np.linspace(-2.0 * e / rc, e / rc, 9001)
+        p_sc = p_int - rc * p_int**2 / (2.0 * e)
+        inside = (p_sc >= lo) & (p_sc <= hi)
+        p_int, p_sc = p_int[inside], p_sc[inside]
+        g = np.array([converter_bus_power(v, p_bp, eta) for v in p_sc])
+        for k in range(0, prob.n, max(1, prob.n // 25)):
+            band = np.linspace(s_lo[k], s_hi[k], 41)
+            kappa = float(np.min(bat.resistance(band) / bat.ocv(band) ** 2))
+            p_b = np.maximum(prob.stages.P_D[k] - g, floor)
+            d = 1.0 - 4.0 * kappa * p_b
+            ok = d >= 0
+            chem = 2.0 * p_b[ok] / (1.0 + np.sqrt(d[ok]))
+            sel = rows == k
+            env = np.max(a[sel][:, None] * p_int[None, ok] + b[sel][:, None], axis=0)
+            assert np.all(env <= chem + 1e-6), (e, k, float(np.max(env - chem)))
+            checked += 1
+    assert checked > 100
+
+
+def test_the_internal_power_envelope_charges_time_sharing_through_a_poor_low_power_converter(
+    monkeypatch,
+):
+    """Family seed 86 (a car whose converter runs 85 % at 0 and 97 % at 10 kW): without 2b' the
+    relaxation runs the SC at a low mean power, paying the hull's chord for the converter and
+    the SC's loss at that mean, where a plant trajectory must switch between powers and pay the
+    SC's loss at each. With the envelope in P_int (2b') the bound is higher (measured: 326 J of
+    659 J between the bound and nlp), and still below dp and nlp."""
+    from emsopt.family import random_problem
+    from emsopt.methods import convex
+
+    prob = random_problem(86)
+    lb = convex.lower_bound(prob)
+    orig = convex.joint_envelope
+
+    def no_internal(problem, samples=1601, eps_w=20.0, upper_bound_J=np.inf, coordinate="sc"):
+        rows, a, b = orig(problem, samples, eps_w, upper_bound_J, "sc")
+        if coordinate == "internal":  # no lines: the envelope in P_sc alone
+            return rows[:0], a[:0], b[:0]
+        return rows, a, b
+
+    monkeypatch.setattr(convex, "joint_envelope", no_internal)
+    plain = convex.lower_bound(random_problem(86))
+    assert lb > plain + 100.0  # J
+    for method in ("dp", "nlp"):
+        r = emsopt.solve(prob, method)
+        assert r.feasible and r.objective_J >= lb, method
 
 
 def test_the_soc_band_narrows_with_the_upper_bound():

@@ -55,6 +55,10 @@ INACCURATE_RTOL = 1e-4  # taken off when the solver reports reduced accuracy onl
 # points where other constraints bind made Clarabel stall at reduced accuracy (car-udds: 192
 # iterations, optimal_inaccurate; 38 and optimal with 1e-3 W, for 3e-7 kWh of bound)
 ENVELOPE_OFFSET_W = 1e-3
+# the thinning tolerance [W] of the envelope in the SC internal power (2b'): its lines matter
+# where the converter is poor at low power, and a coarse one keeps the program small (on
+# bus-vecto-urban 17k lines instead of 89k at 20 W, for 0.0004 kWh of bound)
+INTERNAL_EPS_W = 1000.0
 # the most hull lines of the converter majorant on one run of consecutive hull edges
 LINES_PER_RUN = 32
 
@@ -612,15 +616,23 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
 
 
 def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
-                   upper_bound_J: float = np.inf):  # fmt: skip
+                   upper_bound_J: float = np.inf, coordinate: str = "sc"):  # fmt: skip
     """Per-stage lines (rows, a [-], b [W]) with P_chem,k >= a P_sc,k + b for every plant
     trajectory with objective <= upper_bound_J: the battery's chemical power as a function of
     the SC terminal power through the converter's exact map and the battery's loss at the least
     R / Voc^2 over the stage's SoC band (soc_band; the whole window where upper_bound_J is
     infinite), convexified per stage. It charges the relaxation for what mixing operating
     points costs the battery, where the converter's hull alone lets the relaxation time-share
-    along chords for free (formulations/convex.md sections 2b, 2c). Cached per problem."""
-    key = ("joint_envelope", samples, eps_w, float(upper_bound_J))
+    along chords for free (formulations/convex.md sections 2b, 2c). Cached per problem.
+
+    ``coordinate="internal"``: the lines are in the SC internal power instead, P_chem,k >=
+    a P_int,k + b, with the SC's own loss taken at the largest energy the SC can hold,
+    P_sc = P_int - (R C / 2 E_hi) P_int^2 >= the plant's P_sc at any E <= E_hi (the loss falls
+    as E rises, and F never rises with P_sc). This also charges what time-sharing costs the
+    SC, whose loss the relaxation pays at the mean power of a stage (2b')."""
+    if coordinate not in ("sc", "internal"):
+        raise ValueError(f"joint_envelope: coordinate must be 'sc' or 'internal', not {coordinate!r}")
+    key = ("joint_envelope", samples, eps_w, float(upper_bound_J), coordinate)
     if key in problem._cache:
         return problem._cache[key]
     bat, st = problem.battery, problem.stages
@@ -639,10 +651,38 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
     # and the most it can deliver on the stage's band (current limit or the root's end)
     pb_max = np.array([battery_power_max(bat, a, b) for a, b in zip(s_lo, s_hi)])
     knots = np.concatenate((p_bp / eta, -p_bp * eta, [0.0]))
+    if coordinate == "internal":
+        sc = problem.supercapacitor
+        e_hi = max(sc.energy_upper_j, problem.e_sc_initial) * (1.0 + 1e-12)
+        a_sc = sc.esr_ohm * sc.capacitance_f / (2.0 * e_hi)  # P_sc = h(P_int) = P_int - a P_int^2
+        hi = min(hi, 0.25 / a_sc)  # the most P_sc the SC has at any E <= E_hi (P_int = 1 / 2a)
     knots = knots[(knots >= lo) & (knots <= hi)]
-    x = np.unique(np.concatenate((np.linspace(lo, hi, samples), knots)))
-    g = np.array([converter_bus_power(v, p_bp, eta) for v in x])
-    _, g2_down, g1 = converter_curvature(x, p_bp, eta)
+    if coordinate == "sc":
+        x = np.unique(np.concatenate((np.linspace(lo, hi, samples), knots)))
+        x_sc = x
+        to_coord = None
+    else:
+        # P_int = h^-1(P_sc) on h's rising branch; the knots' P_sc exact, so no sample
+        # interval straddles a kink of the map
+        def to_coord(v):
+            return 2.0 * v / (1.0 + np.sqrt(np.maximum(1.0 - 4.0 * a_sc * v, 0.0)))
+
+        p_lo, p_hi = to_coord(lo), to_coord(hi)
+        x = np.linspace(p_lo, p_hi, samples)
+        x_sc = np.minimum(x - a_sc * x * x, hi)
+        both = np.concatenate((x, to_coord(knots)))
+        both_sc = np.concatenate((x_sc, knots))
+        x, first = np.unique(both, return_index=True)
+        x_sc = both_sc[first]
+    g = np.array([converter_bus_power(v, p_bp, eta) for v in x_sc])
+    _, g2_down, g1 = converter_curvature(x_sc, p_bp, eta)
+    if coordinate == "internal":
+        # G(P_int) = g(h(P_int)): G' = g' h', G'' = g'' h'^2 + g' h'' with h' = 1 - 2 a P_int
+        # (linear: its largest |value| on an interval is at an end) and h'' = -2a, so
+        # -G'' <= max(-g'', 0) max h'^2 + g' 2a and G' <= g' max |h'|
+        hp = np.maximum(np.abs(1.0 - 2.0 * a_sc * x[:-1]), np.abs(1.0 - 2.0 * a_sc * x[1:]))
+        g2_down = g2_down * hp * hp + g1 * 2.0 * a_sc
+        g1 = g1 * hp
     per = x.size + 2
     out_a = np.empty(st.n * per)
     out_b = np.empty(st.n * per)
@@ -656,6 +696,8 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
         extra_x = np.array([converter_sc_power(min(max(st.P_D[s_] - p, -rated), rated), p_bp,
                                                eta) for p in extra_p])  # fmt: skip
         keep = (extra_x > lo) & (extra_x < hi)
+        if to_coord is not None:
+            extra_x = to_coord(extra_x)
         order = np.argsort(extra_x[keep])
         k1 = _stage_envelope(x, g, g2_down, g1, st.P_D[s_], extra_x[keep][order],
                              extra_p[keep][order], floor, p_cut, kappas[s_], eps_w, out_a,
@@ -748,9 +790,18 @@ class Relaxation:
             self.p_sc >= psc_lo / P0,
             self.p_sc <= psc_hi / P0,
             cp.abs(self.p_cv) <= conv.rated_power_w / P0,
-            self.q >= -self.voc_max * bat.max_charge_current_a / P0,
-            self.q <= self.voc_max * bat.max_discharge_current_a / P0,
             self.brake <= self.cap,
+        ]
+        self.joint = bool(joint) and not parametric
+        # the largest Voc over each stage's SoC band (2c) in the default program, else the
+        # window's: P_chem = Voc I_B with -I_charge <= I_B <= I_discharge
+        voc_k = np.full(n, self.voc_max)
+        if self.joint:
+            s_lo, s_hi = soc_band(problem, upper_bound_J)  # cached per problem and upper bound
+            voc_k = np.array([battery_kappa(bat, a, b)[1] for a, b in zip(s_lo, s_hi)])[:n]
+        cons += [
+            self.q >= -voc_k * bat.max_charge_current_a / P0,
+            self.q <= voc_k * bat.max_discharge_current_a / P0,
         ]
         self.energy_aware = False
         lines = None if parametric else battery_energy_majorant(bat, problem.soc_batt_initial)
@@ -798,18 +849,19 @@ class Relaxation:
         self.terminal = terminal
         obj = self.h @ self.q  # chemical energy [MJ]
         c_i = problem.current_weight
-        self.joint = bool(joint) and not parametric
         if self.joint:  # P_chem >= the per-stage convexified battery-through-converter cost
             rows, a_j, b_j = joint_envelope(problem, upper_bound_J=upper_bound_J)
             keep = rows < n
             rows, a_j, b_j = rows[keep], a_j[keep], b_j[keep]
             cons.append(self.q[rows] >= cp.multiply(a_j, self.p_sc[rows]) + b_j / P0)
+            # the same in the SC internal power, the SC's loss at its largest energy (2b')
+            rows, a_j, b_j = joint_envelope(problem, eps_w=INTERNAL_EPS_W,
+                                            upper_bound_J=upper_bound_J,
+                                            coordinate="internal")  # fmt: skip
+            keep = rows < n
+            rows, a_j, b_j = rows[keep], a_j[keep], b_j[keep]
+            cons.append(self.q[rows] >= cp.multiply(a_j, self.p_int[rows]) + b_j / P0)
         if c_i > 0:  # c_I I^2 = c_I (P_chem / Voc)^2 >= c_I (P_chem / Voc_max,k)^2
-            if self.joint:  # the largest Voc over each stage's SoC band (2c), else the window's
-                s_lo, s_hi = soc_band(problem, upper_bound_J)  # cached per problem and upper bound
-                voc_k = np.array([battery_kappa(bat, a, b)[1] for a, b in zip(s_lo, s_hi)])[:n]
-            else:
-                voc_k = np.full(n, self.voc_max)
             obj = obj + cp.sum(cp.multiply(c_i * P0 / voc_k**2 * self.h, cp.square(self.q)))
         self.cp_problem = cp.Problem(cp.Minimize(obj), cons)
 
@@ -893,10 +945,21 @@ def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
             warnings.warn(f"convex: the program with the joint envelope failed ({exc}); the "
                           "bound is the relaxation's alone", RuntimeWarning, stacklevel=2)  # fmt: skip
             problem._cache[key] = lower_bound(problem, solver, joint=False)
+            problem._cache[("convex_bound_status", solver, True)] = (
+                "fallback (the relaxation alone): "
+                + problem._cache[("convex_bound_status", solver, False)])  # fmt: skip
             return problem._cache[key]
         problem._cache[key] = _bound(relax)
+        problem._cache[("convex_bound_status", solver, bool(joint))] = relax.cp_problem.status
         _remember_dual(problem, relax)
     return problem._cache[key]
+
+
+def bound_status(problem, solver: str = "CLARABEL", joint: bool = True) -> str | None:
+    """The solver's status of the program whose optimum gave ``lower_bound`` ("optimal",
+    "optimal_inaccurate", or "fallback ..." where the joint program failed); None before the
+    bound was computed for this problem."""
+    return problem._cache.get(("convex_bound_status", solver, bool(joint)))
 
 
 def plan_upper_bound(problem, solver: str = "CLARABEL") -> float:
@@ -919,6 +982,7 @@ def relaxation_plan(problem, solver: str = "CLARABEL"):
         relax = Relaxation(problem, problem.n, joint=False)
         relax.solve(solver)
         problem._cache.setdefault(("convex_lower_bound", solver, False), _bound(relax))
+        problem._cache.setdefault(("convex_bound_status", solver, False), relax.cp_problem.status)
         _remember_dual(problem, relax)
         problem._cache[key] = simulate(problem, _tracking_plan(problem, relax), method="convex")
     return problem._cache[key]
@@ -998,6 +1062,7 @@ def build(problem, *, solver, joint_envelope):
     status, t_solve = relax.solve(solver)
     bound = _bound(relax)
     problem._cache[("convex_lower_bound", solver, bool(joint_envelope))] = bound
+    problem._cache[("convex_bound_status", solver, bool(joint_envelope))] = status
     _remember_dual(problem, relax)
     plan = _tracking_plan(problem, relax)
     plan.predicted_objective_J = bound
