@@ -175,7 +175,7 @@ def cmd_compare(args):
 
 
 def cmd_family(args):
-    from .family import parse_seeds, run_family, summary
+    from .family import bound_counts, parse_seeds, run_family, summary
 
     seeds = parse_seeds(args.seeds)
     methods = [x.strip() for x in args.methods.split(",") if x.strip()]
@@ -187,6 +187,9 @@ def cmd_family(args):
     table = summary(df)
     print(f"family {args.kind}, {len(seeds)} seeds: gap to the certified bound over the ok rows")
     print(table.to_string(float_format=lambda v: f"{v:.4f}"))
+    if not args.no_bound:
+        counts = bound_counts(df)
+        print("bound: " + ", ".join(f"{v} {k}" for k, v in counts.items()) + " (problems)")
     print(f"{len(df)} rows in {args.out}")
     return 0
 

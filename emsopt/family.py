@@ -283,3 +283,25 @@ def summary(rows):
             "gap_max_pct": float(gaps.max()) if gaps.size else float("nan"),
         })  # fmt: skip
     return pd.DataFrame(out).set_index("method")
+
+
+def bound_counts(rows) -> dict:
+    """How the bound ended on the problems of ``rows`` (one count per seed): the solver status
+    of the bound's program ("optimal", "optimal_inaccurate", "fallback ..."), "infeasible"
+    (the problem was refused at construction or the relaxation proved it infeasible) or
+    "error" (the bound failed)."""
+    counts: dict = {}
+    for _, g in rows.groupby("seed", sort=True):
+        status = g.get("bound_status")
+        status = status.dropna().astype(str) if status is not None else []
+        status = [v for v in status if v]
+        errors = [v for v in g["bound_error"].fillna("").astype(str) if v]
+        if status:
+            key = status[0]
+        elif errors and not errors[0].startswith("InfeasibleProblemError"):
+            key = "error"
+        else:  # refused at construction, or the relaxation proved it infeasible
+            key = "infeasible"
+        counts[key] = counts.get(key, 0) + 1
+    return counts
+

@@ -41,7 +41,7 @@ from pathlib import Path
 from .errors import EmsoptError, InfeasibleProblemError, InvalidParameterError
 
 KEY_COLUMNS = ("cell_id", "scenario", "method")
-TAIL_COLUMNS = ("bound_J", "bound_error", "error", "cell_wall_s", "worker")
+TAIL_COLUMNS = ("bound_J", "bound_status", "bound_error", "error", "cell_wall_s", "worker")
 WORKER_FAILURE = "worker failure: "  # a row whose cell never ran to its end: rerun on resume
 
 
@@ -179,11 +179,13 @@ def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1) -> dict:
         row["cell_wall_s"] = time.perf_counter() - t0
         return row
     lb = result.lower_bound_J
+    if lb is not None:  # the relaxation's own bound (method convex)
+        row["bound_status"] = result.info.get("status", "")
     if bound and lb is None:
         key = (cell.scenario, cell.overrides)
         if key not in _BOUNDS:
             _BOUNDS[key] = problem_bound(cell.scenario, cell.overrides, problem)
-        lb, row["bound_error"] = _BOUNDS[key]
+        lb, row["bound_error"], row["bound_status"] = _BOUNDS[key]
         if lb is not None:
             result.set_gap_reference(lb)
     row.update({k: v for k, v in result.to_dict().items() if k != "method"})
@@ -211,23 +213,24 @@ def cell_problem(scenario: str, overrides: tuple):
 
 
 def problem_bound(scenario: str, overrides: tuple, problem=None) -> tuple:
-    """(bound [J] or None, error text) of one cell problem: the convex relaxation's certified
-    bound. In a sweep it is a task of its own, once per problem, ahead of the cells."""
+    """(bound [J] or None, error text, the bound program's solver status) of one cell problem:
+    the convex relaxation's certified bound. In a sweep it is a task of its own, once per
+    problem, ahead of the cells."""
     try:
         if problem is None:
             problem = cell_problem(scenario, overrides)
-        from .methods.convex import lower_bound
+        from .methods.convex import bound_status, lower_bound
 
-        return lower_bound(problem), ""
+        return lower_bound(problem), "", bound_status(problem) or ""
     except (EmsoptError, ArithmeticError, ValueError, RuntimeError) as exc:
-        return None, _error_text(exc)
+        return None, _error_text(exc), ""
 
 
 def _with_bound(row: dict, bound: tuple) -> dict:
     """A cell's row (run without the bound) completed with its problem's bound and gap."""
     from .result import gap_pct
 
-    row["bound_J"], row["bound_error"] = bound
+    row["bound_J"], row["bound_error"], row["bound_status"] = bound
     row["gap_pct"] = gap_pct(row.get("objective_J"), bound[0])
     return row
 
@@ -412,7 +415,7 @@ def _run_on_dask(cells, table, scheduler, workers, threads, bound, bar):
                 try:
                     known[key] = fut.result()
                 except Exception as exc:  # a worker died
-                    known[key] = (None, WORKER_FAILURE + _error_text(exc))
+                    known[key] = (None, WORKER_FAILURE + _error_text(exc), "")
                 for row in waiting.pop(key):
                     finish(_with_bound(row, known[key]))
                 continue

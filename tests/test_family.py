@@ -81,6 +81,9 @@ def test_the_claims_hold_on_the_family(seed):
         return
     for m, r in feasible.items():
         assert lb <= r.objective_J + 1e-9 * abs(r.objective_J), (m, lb, r.objective_J)
+    from emsopt.methods.convex import bound_status
+
+    assert bound_status(problem) == "optimal"  # the "convex status optimal on all"
     if "dp" not in feasible:
         assert not feasible, f"dp: {results['dp']}; feasible: {list(feasible)}"
         return
@@ -124,7 +127,10 @@ def test_emsopt_family_cli_writes_one_row_per_seed_and_method_and_resumes(tmp_pa
     df = pd.read_csv(out)
     assert len(df) == 6 and sorted(set(df["seed"])) == [0, 1, 5]
     assert set(df.columns) >= {"status", "objective_J", "bound_J", "gap_pct", "solve_time_s",
-                               "error"}  # fmt: skip
+                               "error", "bound_status"}  # fmt: skip
+    bounded = df["bound_J"].notna()
+    assert bounded.any() and (df.loc[bounded, "bound_status"] == "optimal").all()
+    assert "bound: " in text and "(problems)" in text
     assert main(argv) == 0  # a rerun skips the finished rows
     assert "6 already in" in capsys.readouterr().err
     df2 = pd.read_csv(out)
