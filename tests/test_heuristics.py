@@ -224,3 +224,37 @@ def test_sweep_of_a_method_option_runs_the_other_methods_once():
         emsopt.compare_sweep(sc, "moving_average.battery_horizon", [1], ["battery_only"])
     with pytest.raises(InvalidParameterError, match="unknown scenario key 'colour'"):
         emsopt.compare_sweep(sc, "colour", [1], ["battery_only"])
+
+
+@pytest.mark.parametrize("remainder_s", [1e-3, 0.25])
+def test_a_short_last_stage_still_meets_the_terminal_condition(remainder_s):
+    """car-udds in 1 s time stages, its timeline ending a fraction of a second past a whole
+    second: the last stage is that fraction (issue 12). The trip's end is counted in the
+    route's typical stage duration, so the policies that refill at the end meet the terminal
+    condition in the stages before it, and no sub-second refill at the converter's limit makes
+    the C-rate's peak (at most 1 % above the peak with a whole last stage; before the fix a
+    1 ms last stage raised it from 1.02 to 1.64 C and missed the terminal energy by 23 kJ)."""
+    from emsopt.methods._heuristic import trip_end
+    from emsopt.problem import PowerSplitProblem
+    from emsopt.stages import build_stages
+
+    base = emsopt.load_scenario("car-udds")
+    t, _, v = base.route().timeline()
+    peaks = {}
+    for extra in (0.0, remainder_s):
+        tt = t.copy()
+        tt[-1] += extra
+        route = emsopt.from_cycle(tt, v)
+        pt = base.problem().powertrain
+        st = build_stages(route, pt, kind="time", dt=1.0)
+        assert st.dt[-1] == pytest.approx(extra if extra else 1.0, rel=1e-6)
+        prob = PowerSplitProblem(stages=st, powertrain=pt, soc_batt_initial=0.8,
+                                 soc_sc_initial=1.0, terminal_sc="sustain", route=route)  # fmt: skip
+        start, t_rem = trip_end(st.dt, 1)
+        assert start == (st.n - 2 if extra else st.n - 1) and t_rem[start] >= 1.0 - 1e-9
+        for m in ("aecms", "power_filter", "power_filter_zero_phase", "moving_average"):
+            r = emsopt.solve(prob, m)
+            assert r.status == "ok", (m, extra, r.status, r.e_sc[-1], prob.e_sc_terminal_min)
+            peaks.setdefault(m, []).append(r.metrics["c_rate_max"])
+    for m, (whole, short) in peaks.items():
+        assert short <= whole * 1.01, m

@@ -40,6 +40,23 @@ def internal_power_request(p_int, p_d, soc, e, dt, plant):
     return min(max(u, lo), hi)
 
 
+def trip_end(dt, trip_end_stages: int) -> tuple[int, np.ndarray]:
+    """(first stage of the trip's end, time left [s] from each stage's start): the trip's end
+    is the last ``trip_end_stages`` stages counted in the route's typical (median) stage
+    duration, so that a last stage much shorter than the others (a 0.25 s remainder of a
+    time discretisation) does not leave a policy one sub-second stage to meet its terminal
+    condition: the end then starts where at least that much time is left. 0 stages: never
+    (the route's length)."""
+    dt = np.asarray(dt, dtype=float)
+    t_rem = np.cumsum(dt[::-1])[::-1]
+    if not trip_end_stages:
+        return dt.size, t_rem
+    need = trip_end_stages * float(np.median(dt)) * (1.0 - 1e-9)
+    # the latest stage from whose start at least `need` seconds are left (t_rem falls with k)
+    start = int(np.searchsorted(-t_rem, -need, side="right")) - 1
+    return min(max(start, 0), max(dt.size - trip_end_stages, 0)), t_rem
+
+
 def battery_current_power_limits(problem) -> tuple[float, float]:
     """Battery terminal power interval [W] of its current limits (and real root) at the
     initial SoC's Voc and R, without the SoC window: what a prediction can count on the battery

@@ -33,7 +33,7 @@ from ..physics import (
     sc_internal_power,
 )
 from . import register
-from ._heuristic import KernelPolicy, sc_target_energy
+from ._heuristic import KernelPolicy, sc_target_energy, trip_end
 
 GRID = 48  # bracketing points (plus the converter's breakpoints)
 GOLDEN = 0.6180339887498949
@@ -169,8 +169,7 @@ class AECMSPolicy(KernelPolicy):
     def reset(self, problem) -> None:
         st = problem.stages
         sc = problem.supercapacitor
-        t_rem = np.cumsum(st.dt[::-1])[::-1]
-        trip_start = max(st.n - self.trip_end_stages, 0) if self.trip_end_stages else st.n
+        trip_start, t_rem = trip_end(st.dt, self.trip_end_stages)
         e_term = problem.e_sc_terminal_min + 1e-9 * sc.energy_max_j
         self._acc = np.zeros(1)
         self._kernel = _decide

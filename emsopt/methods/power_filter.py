@@ -27,7 +27,7 @@ from numba import njit
 from .._validate import fraction, integer, positive
 from ..physics import sc_internal_from_terminal
 from . import register
-from ._heuristic import KernelPolicy, internal_power_request, sc_target_energy
+from ._heuristic import KernelPolicy, internal_power_request, sc_target_energy, trip_end
 
 
 def low_pass(p_d, dt, tau_s: float, initial: float) -> np.ndarray:
@@ -86,8 +86,7 @@ class PowerFilterPolicy(KernelPolicy):
         e_kin = 0.5 * veh.mass_kg * (1.0 + veh.rotating_mass_factor) * st.v**2
         e_floor = problem.supercapacitor.energy_min_j
         self.e_ref_j = np.maximum(self.e_target - self.kinetic_reserve * e_kin, e_floor)
-        t_rem = np.cumsum(st.dt[::-1])[::-1]
-        trip_start = max(st.n - self.trip_end_stages, 0) if self.trip_end_stages else st.n
+        trip_start, t_rem = trip_end(st.dt, self.trip_end_stages)
         e_term = problem.e_sc_terminal_min + 1e-9 * problem.supercapacitor.energy_max_j
         self._kernel = _decide
         self._args = (
