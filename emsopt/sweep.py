@@ -12,7 +12,10 @@ cell: a failed cell is recorded and the sweep goes on).
 Nothing is lost when a run is stopped: each finished cell is appended to the table at once (one
 ``write`` of a whole line, flushed); a rerun with the same output reads the table, skips the
 cells already in it (failed ones too, unless ``retry_failed``) and appends the rest. A line a
-kill cut short is dropped on resume. Each problem's bound is a task of its own, run once and
+kill cut short is dropped on resume. Every cell id has exactly one row: one sweep at a time
+writes a table (a lock on ``<table>.lock``; a second sweep is refused with a clear error), and
+the rows of cells that run again (worker failures, or failures with ``retry_failed``) are
+removed from the table, replaced atomically, before they run. Each problem's bound is a task of its own, run once and
 ahead of its cells; a cell that finishes before its bound waits for it in the client (on a
 stop, such a row is not written, and its cell runs again on resume).
 
@@ -27,6 +30,7 @@ whether the bound is computed; a row a worker failure stopped is run again on re
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -172,7 +176,7 @@ def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1) -> dict:
 
         problem = cell_problem(cell.scenario, cell.overrides)
         result = solve(problem, cell.method, **dict(cell.options))
-    except (EmsoptError, ArithmeticError, ValueError, RuntimeError) as exc:
+    except (EmsoptError, ArithmeticError, ValueError, RuntimeError, MemoryError) as exc:
         row["error"] = _error_text(exc)
         # a problem (or a method) that proves there is no feasible trajectory is a result
         row["status"] = "infeasible" if isinstance(exc, InfeasibleProblemError) else "error"
@@ -222,7 +226,7 @@ def problem_bound(scenario: str, overrides: tuple, problem=None) -> tuple:
         from .methods.convex import bound_status, lower_bound
 
         return lower_bound(problem), "", bound_status(problem) or ""
-    except (EmsoptError, ArithmeticError, ValueError, RuntimeError) as exc:
+    except (EmsoptError, ArithmeticError, ValueError, RuntimeError, MemoryError) as exc:
         return None, _error_text(exc), ""
 
 
@@ -251,11 +255,36 @@ class Table:
         self.columns = list(dict.fromkeys([*KEY_COLUMNS, *parameter_keys, *metrics,
                                            *TAIL_COLUMNS]))  # fmt: skip
 
+    @contextlib.contextmanager
+    def exclusive(self):
+        """Hold the table's lock (an advisory lock on ``<table>.lock``, released by the OS
+        when the process ends, however it ends) for one sweep: a second sweep on the same
+        table is refused at once instead of running every cell again beside the first."""
+        lock_path = self.path.with_name(self.path.name + ".lock")
+        try:
+            fh = open(lock_path, "a+")
+        except OSError as exc:
+            raise InvalidParameterError(
+                f"sweep: cannot create the lock file '{lock_path}' ({exc.strerror})"
+            ) from None
+        try:
+            if not _try_lock(fh):
+                raise InvalidParameterError(
+                    f"sweep: '{self.path}' is being written by another sweep (it holds "
+                    f"'{lock_path}'); wait for it to finish, or give another output file"
+                )
+            yield self
+        finally:
+            _unlock(fh)
+            fh.close()
+
     def finished(self, retry_failed: bool) -> dict:
         """cell_id -> error ('' for a success) of the rows already in the table. Checks first
-        that the header is this sweep's; a last line a kill cut short is cut off in place (the
-        rows before it are never rewritten); rows of cells a worker failure stopped count as
-        not done."""
+        that the header is this sweep's; a last line a kill cut short is cut off in place.
+        Rows of cells that will run again (a worker failure stopped them; with
+        ``retry_failed`` every failed one) and older duplicates of a cell id are removed from
+        the table (rewritten whole and replaced atomically), so that every cell keeps exactly
+        one row. Call it holding ``exclusive()``."""
         if not self.path.exists():
             return {}
         raw = self.path.read_bytes()
@@ -273,14 +302,32 @@ class Table:
         if end < len(raw):
             os.truncate(self.path, end)
             raw = raw[:end]
-        done = {}
-        for row in csv.DictReader(io.StringIO(raw.decode("utf-8"))):
+        done, rows = {}, list(csv.DictReader(io.StringIO(raw.decode("utf-8"))))
+        last = {}  # cell_id -> index of its last row
+        for i, row in enumerate(rows):
             if row.get("cell_id"):
                 # a bound a worker failure stopped: the cell runs again (with its bound)
                 lost = (row.get("bound_error") or "").startswith(WORKER_FAILURE)
                 done[row["cell_id"]] = WORKER_FAILURE if lost else row.get("error", "")
-        return {k: e for k, e in done.items()
-                if not e.startswith(WORKER_FAILURE) and not (retry_failed and e)}  # fmt: skip
+                last[row["cell_id"]] = i
+        rerun = {k for k, e in done.items() if e.startswith(WORKER_FAILURE) or (retry_failed and e)}
+        keep = sorted(i for k, i in last.items() if k not in rerun)
+        if len(keep) != len(rows):  # rows to drop (reruns, duplicates, no id): rewrite
+            self._rewrite([rows[i] for i in keep])
+        return {k: e for k, e in done.items() if k not in rerun}
+
+    def _rewrite(self, rows) -> None:
+        """Replace the table by its header and ``rows`` atomically (a temporary file beside
+        it, flushed to disk, then renamed over it): a kill leaves the old table or the new
+        one, whole."""
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=self.columns, lineterminator="\n")
+            w.writeheader()
+            w.writerows(rows)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, self.path)
 
     def append(self, row: dict) -> None:
         new = not self.path.exists() or self.path.stat().st_size == 0
@@ -301,6 +348,42 @@ def _plain(v):
     if isinstance(v, float) and v != v:
         return ""
     return v
+
+
+def _try_lock(fh) -> bool:
+    """Take an exclusive, non-blocking advisory lock on an open file: False if another
+    process holds it."""
+    try:
+        import fcntl
+    except ImportError:  # Windows
+        import msvcrt
+
+        try:
+            fh.seek(0)
+            msvcrt.locking(fh.fileno(), msvcrt.LK_NBLCK, 1)
+        except OSError:
+            return False
+        return True
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False
+    return True
+
+
+def _unlock(fh) -> None:
+    try:
+        import fcntl
+    except ImportError:  # Windows
+        import msvcrt
+
+        try:
+            fh.seek(0)
+            msvcrt.locking(fh.fileno(), msvcrt.LK_UNLCK, 1)
+        except OSError:
+            pass
+        return
+    fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
 class _Progress:
@@ -365,14 +448,15 @@ def run_cells(cells, *, out, scheduler=None, workers: int = 2, threads_per_worke
         raise InvalidParameterError(f"{label}: workers and threads_per_worker must be >= 1")
     keys = sorted(dict.fromkeys(k for c in cells for k in c.parameters()))
     table = Table(out, keys)
-    done = table.finished(retry_failed)
-    todo = [c for c in cells if c.cell_id not in done]
-    if progress:
-        print(f"{label}: {len(cells)} cells, {len(cells) - len(todo)} already in {table.path}, "
-              f"{len(todo)} to run", file=sys.stderr)  # fmt: skip
-    if todo:
-        _run_on_dask(todo, table, scheduler, int(workers), int(threads_per_worker), bound,
-                     _Progress(len(todo), len(cells) - len(todo), progress, label))  # fmt: skip
+    with table.exclusive():  # one sweep per table: a second one is refused
+        done = table.finished(retry_failed)
+        todo = [c for c in cells if c.cell_id not in done]
+        if progress:
+            print(f"{label}: {len(cells)} cells, {len(cells) - len(todo)} already in "
+                  f"{table.path}, {len(todo)} to run", file=sys.stderr)  # fmt: skip
+        if todo:
+            _run_on_dask(todo, table, scheduler, int(workers), int(threads_per_worker), bound,
+                         _Progress(len(todo), len(cells) - len(todo), progress, label))  # fmt: skip
     df = pd.read_csv(table.path, dtype={"cell_id": str, "error": str, "worker": str})
     df["error"] = df["error"].fillna("")
     df = df.drop_duplicates("cell_id", keep="last")

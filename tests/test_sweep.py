@@ -89,7 +89,8 @@ def test_failed_cells_are_recorded_and_retried_on_request(tmp_path):
     assert len(bad) == 1 and "outside the battery window" in bad["error"].iloc[0]
     again = emsopt.sweep(["bus-sort2"], ["aecms"], grid, out=out, workers=1, progress=False,
                          retry_failed=True)  # fmt: skip
-    assert len(again) == 2 and len(pd.read_csv(out)) == 3  # the failed cell ran once more
+    raw = pd.read_csv(out)  # the failed cell ran once more, its row replaced, not repeated
+    assert len(again) == 2 and len(raw) == 2 and raw["cell_id"].is_unique
     with pytest.raises(InvalidParameterError, match="another sweep"):
         emsopt.sweep(["bus-sort2"], ["aecms"], {"current_weight": [0.0]}, out=out, progress=False)
 
@@ -154,3 +155,92 @@ def test_a_row_whose_bound_a_worker_failure_stopped_runs_again(tmp_path):
     table.append({"cell_id": "c", "scenario": "bus-sort2", "method": "aecms", "error": ""})
     # a bound the solver refused is a result (kept); one a dead worker stopped is not
     assert table.finished(retry_failed=False) == {"b": "", "c": ""}
+
+
+def _one_row_per_cell(path):
+    text = path.read_text()
+    header = text.splitlines()[0]
+    assert text.count(header) == 1  # one header
+    raw = pd.read_csv(path, dtype={"error": str})
+    assert raw["cell_id"].is_unique
+    return raw
+
+
+def test_a_second_sweep_on_a_table_in_use_is_refused_and_the_table_keeps_one_row_per_cell(
+    tmp_path,
+):
+    """Issue 13: two sweeps on one CSV both ran every cell (24 cells, 48 rows). Now the second
+    is refused at once (one line, exit 2) while the first holds the table's lock, and the first
+    ends with one header and one row per cell."""
+    out = tmp_path / "two.csv"
+    args = ["sweep", "--scenarios", "bus-sort2", "--methods", "aecms,battery_only",
+            "--param", "route.laps=1", "--param", "soc_batt_initial=0.9,0.8,0.7,0.6",
+            "--out", str(out), "--workers", "1"]  # fmt: skip
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    first = subprocess.Popen([sys.executable, "-m", "emsopt.cli", *args], env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    lock = tmp_path / "two.csv.lock"
+    t0 = time.time()
+    while not lock.exists() and first.poll() is None and time.time() - t0 < 120:
+        time.sleep(0.02)
+    second = subprocess.run([sys.executable, "-m", "emsopt.cli", *args], env=env,
+                            capture_output=True, text=True)  # fmt: skip
+    first.wait(timeout=600)
+    assert first.returncode == 0
+    if second.returncode == 0:  # the first had already finished: the second skipped every cell
+        assert "8 already in" in second.stderr
+    else:
+        assert second.returncode == 2
+        err = [line for line in second.stderr.splitlines() if line.strip()]
+        assert len(err) == 1 and "another sweep" in err[0] and "Traceback" not in second.stderr
+    raw = _one_row_per_cell(out)
+    assert len(raw) == 8
+
+
+def test_the_lock_refuses_a_second_writer_in_the_same_process_too(tmp_path):
+    from emsopt.sweep import Table
+
+    a, b = Table(tmp_path / "x.csv", []), Table(tmp_path / "x.csv", [])
+    with a.exclusive():
+        with pytest.raises(InvalidParameterError, match="another sweep"):
+            with b.exclusive():
+                pass
+    with b.exclusive():  # released when the first sweep ends
+        pass
+
+
+def test_a_worker_failure_row_is_replaced_on_resume_never_repeated(tmp_path):
+    """Issue 13: a cell a worker failure stopped (a MemoryError the sweep did not catch) ran
+    again on every resume, each time appending a row (8 cells, 12 rows). Now its row is
+    replaced: after two resumes, one row per cell."""
+    from emsopt.sweep import WORKER_FAILURE, Table
+
+    out = tmp_path / "w.csv"
+    grid = {"soc_batt_initial": [0.9, 0.8], "route.laps": [1]}
+    cells = grid_cells(["bus-sort2"], ["aecms"], grid)
+    keys = sorted(dict.fromkeys(k for c in cells for k in c.parameters()))
+    table = Table(out, keys)
+    for c in cells:  # the first run: every cell stopped by a dead worker
+        table.append({"cell_id": c.cell_id, "scenario": c.scenario, "method": c.method,
+                      **c.parameters(), "status": "error",
+                      "error": f"{WORKER_FAILURE}KilledWorker: out of memory"})  # fmt: skip
+    table.append({"cell_id": cells[0].cell_id, "scenario": "bus-sort2", "method": "aecms",
+                  "status": "error", "error": f"{WORKER_FAILURE}KilledWorker: again"})  # fmt: skip
+    for _ in range(2):
+        df = emsopt.sweep(["bus-sort2"], ["aecms"], grid, out=out, workers=1, progress=False)
+        raw = _one_row_per_cell(out)
+        assert len(raw) == 2 and (raw["error"].fillna("") == "").all()
+        assert (df["status"] == "ok").all()
+
+
+def test_a_memory_error_in_a_cell_is_an_error_row_not_a_worker_failure(monkeypatch):
+    import importlib
+
+    sweep_module = importlib.import_module("emsopt.sweep")  # emsopt.sweep is also a function
+
+    def boom(*args, **kwargs):
+        raise MemoryError("Unable to allocate 7.3 TiB")
+
+    monkeypatch.setattr(sweep_module, "cell_problem", boom)
+    row = run_cell(Cell("bus-sort2", "aecms", (), ()), bound=False)
+    assert row["status"] == "error" and row["error"].startswith("MemoryError: Unable")
