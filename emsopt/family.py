@@ -292,10 +292,8 @@ def bound_counts(rows) -> dict:
     "error" (the bound failed)."""
     counts: dict = {}
     for _, g in rows.groupby("seed", sort=True):
-        status = g.get("bound_status")
-        status = status.dropna().astype(str) if status is not None else []
-        status = [v for v in status if v]
-        errors = [v for v in g["bound_error"].fillna("").astype(str) if v]
+        status = [v for v in g.get("bound_status", []) if isinstance(v, str) and v]
+        errors = [v for v in g["bound_error"] if isinstance(v, str) and v]
         if status:
             key = status[0]
         elif errors and not errors[0].startswith("InfeasibleProblemError"):

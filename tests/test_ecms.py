@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as hs
 
 import emsopt
-from emsopt.errors import InvalidParameterError, SolverError
+from emsopt.errors import InfeasibleProblemError, InvalidParameterError, SolverError
 from emsopt.methods.convex import lower_bound
 from emsopt.methods.ecms import ECMSPolicy
 from emsopt.simulate import simulate
@@ -46,13 +46,19 @@ def test_a_dynamic_costate_also_meets_the_condition(lap):
 def test_an_unreachable_target_raises_solver_error():
     prob = unreachable_full_sc_problem()  # the SC cannot be filled in time
     with pytest.raises(SolverError, match="ecms: no initial factor"):
+        emsopt.solve(prob, "ecms", s0=1.0, max_shots=6, costate="constant")
+    # the default tries the relaxation's costate too, whose program proves it infeasible
+    with pytest.raises(InfeasibleProblemError, match="relaxation infeasible"):
         emsopt.solve(prob, "ecms", s0=1.0, max_shots=6)
 
 
 @pytest.mark.parametrize("options, match", [({"costate": "frozen"}, "costate"),
                                             ({"max_shots": 2}, "max_shots"),
                                             ({"s0": 0.0}, "s0"), ({"s0": float("nan")}, "s0"),
-                                            ({"s0": -1.0}, "s0"), ({"tolerance": 0}, "tolerance")])  # fmt: skip
+                                            ({"s0": -1.0}, "s0"), ({"tolerance": 0}, "tolerance"),
+                                            ({"scan_shots": 1}, "scan_shots"),
+                                            ({"scan_shots": -2}, "scan_shots"),
+                                            ({"blend": "yes"}, "blend")])  # fmt: skip
 def test_bad_ecms_options(lap, options, match):
     with pytest.raises(InvalidParameterError, match=match):
         emsopt.solve(lap, "ecms", **options)

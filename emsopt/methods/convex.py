@@ -1000,6 +1000,7 @@ def _remember_dual(problem, relax) -> None:
     dual = relax.balance.dual_value
     if not relax.joint and dual is not None and np.all(np.isfinite(dual)):
         problem._cache["convex_sc_dual"] = float(np.mean(np.abs(dual)))
+        problem._cache["convex_sc_dual_stages"] = np.abs(np.asarray(dual, dtype=float))
 
 
 def sc_dual(problem, solver: str = "CLARABEL") -> float | None:
@@ -1010,6 +1011,20 @@ def sc_dual(problem, solver: str = "CLARABEL") -> float | None:
         relaxation_plan(problem, solver)  # solves the relaxation alone once and keeps its dual
         problem._cache.setdefault("convex_sc_dual", None)
     return problem._cache["convex_sc_dual"]
+
+
+def sc_dual_profile(problem, solver: str = "CLARABEL") -> np.ndarray | None:
+    """The relaxation alone's |multiplier| of the SC energy balance per stage (J/J), divided by
+    its mean: the shape of the value of SC energy along the route, with the jumps where the
+    SC's window or the terminal condition binds (ecms's costate="relaxation"). None where
+    the solver gives no finite dual or a degenerate one (all zero). Same caching as sc_dual."""
+    mean = sc_dual(problem, solver)
+    dual = problem._cache.get("convex_sc_dual_stages")
+    if mean is None or dual is None or not mean > 0:
+        return None
+    # a stage whose multiplier is (numerically) zero keeps a small positive factor, so that the
+    # Hamiltonian still prices SC energy there
+    return np.maximum(dual, 1e-6 * mean) / mean
 
 
 def _bound(relax) -> float:

@@ -5,10 +5,14 @@ Each stage minimises the Hamiltonian H = P_chem + c_I I_B^2 + s P_sc_int(P_cv, E
 feasible interval (the minimiser of ``aecms``, emsopt/methods/aecms.py); s = -lambda is the
 equivalence factor. With ``costate="dynamic"`` it follows PMP's costate equation,
 ds/dt = s dP_sc_int/dE at the chosen request (E enters through the SC voltage); with
-"constant" it stays s_0. The initial factor s_0 is found by shooting: the final SC energy rises
-with s_0 (dearer SC energy, less of it used), so s_0 is bracketed and bisected to the smallest
-value whose closed-loop run meets the terminal condition; a jump of the terminal map (a
-discontinuity) only narrows the bracket. The first guess is the convex relaxation's dual of
+"constant" it stays s_0; with "relaxation" it is s_0 times the shape of the convex relaxation's
+multipliers along the route; "auto" (default) shoots all three and keeps the least simulated
+objective. The initial factor s_0 is found by shooting: the final SC energy rises with s_0
+(dearer SC energy, less of it used), so s_0 is bracketed and bisected to the smallest value
+whose closed-loop run meets the terminal condition; a jump of the terminal map (a
+discontinuity) only narrows the bracket. Then the meeting factors are scanned and searched for
+the least simulated objective, and where the condition binds the bracket's two factors are
+tried switched at one stage (the blend). The first guess is the convex relaxation's dual of
 the SC energy balance, averaged over the route, where the relaxation solves.
 """
 
@@ -32,14 +36,14 @@ ARCS = ("reset", "none")
 
 
 @njit(cache=True)
-def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant):
+def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profile):
     c, r_sc, e_min, e_max = plant[8:12]
     p_bp, eta = plant[13], plant[14]
     a, b, voc, rb, pb_lo = feasible_interval(p_d[k], cap[k], soc, e, dt[k], plant)
-    s = s_state[0]
+    s = s_state[0] * profile[k]  # the stage's factor: the costate times the profile's shape
     u = minimise_hamiltonian(a, b, s, p_d[k], cap[k], e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
     if dynamic:  # PMP's costate equation, ds/dt = s dP_int/dE at the chosen request
-        s_state[0] = s + dt[k] * s * sc_internal_power_de(u, e, c, r_sc, p_bp, eta)
+        s_state[0] *= 1.0 + dt[k] * sc_internal_power_de(u, e, c, r_sc, p_bp, eta)
         if reset:  # a state-constraint arc: the SC reaches its window, the costate restarts
             e_next = e - sc_internal_power(u, e, c, r_sc, p_bp, eta) * dt[k]
             tol = 1e-9 * e_max
@@ -49,14 +53,15 @@ def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant):
 
 
 @njit(cache=True)
-def shot(s0, dynamic, reset, soc0, e0, p_d, cap, dt, c_i, plant, out):
-    """One closed-loop run of the stage rule in the plant (physics.plant_step), compiled:
-    returns (final SC energy [J], total shortfall [W]); ``out`` receives the plant's rows."""
+def shot(s0, dynamic, reset, soc0, e0, p_d, cap, dt, c_i, plant, profile, out):
+    """One closed-loop run of the stage rule in the plant (physics.plant_step), compiled, with
+    the factor s0 x profile[k] at stage k (profile all ones: a constant factor): returns
+    (final SC energy [J], total shortfall [W]); ``out`` receives the plant's rows."""
     s_state = np.array([s0, s0])
     soc, e = soc0, e0
     short = 0.0
     for k in range(p_d.size):
-        u = _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant)
+        u = _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profile)
         soc, e = plant_step(soc, e, u, 0.0, p_d[k], cap[k], dt[k], *plant, out, k)
         short += out[k, SHORTFALL]
     return e, short
@@ -65,16 +70,22 @@ def shot(s0, dynamic, reset, soc0, e0, p_d, cap, dt, c_i, plant, out):
 class ECMSPolicy(KernelPolicy):
     """ECMS with a given initial equivalence factor (see the module doc)."""
 
-    def __init__(self, s0: float, dynamic: bool, reset_on_arcs: bool = True):
+    def __init__(self, s0: float, dynamic: bool, reset_on_arcs: bool = True, profile=None):
         super().__init__()
         self.s0, self.dynamic, self.reset_on_arcs = float(s0), bool(dynamic), bool(reset_on_arcs)
+        self.profile = None if profile is None else np.asarray(profile, dtype=float)
 
     def reset(self, problem) -> None:
         st = problem.stages
         self._s = np.array([self.s0, self.s0])
         self._kernel = _decide
+        profile = np.ones(st.n) if self.profile is None else self.profile
+        if profile.shape != (st.n,):
+            raise InvalidParameterError(
+                f"ecms: the factor profile has {profile.size} values for {st.n} stages"
+            )
         self._args = (st.P_D, st.brake_cap, st.dt, self._s, self.dynamic, self.reset_on_arcs,
-                      problem.current_weight, problem.kernel_args())  # fmt: skip
+                      problem.current_weight, problem.kernel_args(), profile)  # fmt: skip
         self.warm_up(problem)
         self._s[0] = self.s0  # the warm-up call must not move the costate
 
@@ -91,17 +102,24 @@ def dual_guess(problem) -> float | None:
         return None
 
 
-def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots):
-    if costate not in ("constant", "dynamic"):
+COSTATES = ("auto", "constant", "dynamic", "relaxation")
+
+
+def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots, scan_shots, blend):
+    if costate not in COSTATES:
         raise InvalidParameterError(
-            f"ecms: costate={costate!r}; valid: 'constant' or 'dynamic' (PMP's costate equation)"
+            f"ecms: costate={costate!r}; valid: {', '.join(repr(c) for c in COSTATES)}"
         )
     if arcs not in ARCS:
         raise InvalidParameterError(f"ecms: arcs={arcs!r}; valid: {', '.join(ARCS)}")
+    if not isinstance(blend, bool):
+        raise InvalidParameterError(f"ecms: blend={blend!r}; valid: True or False")
     reset = arcs == "reset"
     shots = integer("ecms: max_shots", max_shots, minimum=4)
     search_shots = integer("ecms: search_shots", search_shots, minimum=0)
-    dynamic = costate == "dynamic"
+    scan_shots = integer("ecms: scan_shots", scan_shots, minimum=0)
+    if scan_shots == 1:
+        raise InvalidParameterError("ecms: scan_shots=1; valid: 0 (no scan) or at least 2")
     if s0 is not None and not (isinstance(s0, int | float) and math.isfinite(s0) and s0 > 0):
         raise InvalidParameterError(f"ecms: s0={s0!r}; valid is a finite factor > 0 (or None)")
     if not (isinstance(tolerance, int | float) and 0 < tolerance < 1):
@@ -111,6 +129,44 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots):
         guess = None  # a degenerate dual (no SC use at all): start from 1.0
     source = "given" if s0 is not None else ("convex dual" if guess is not None else "1.0")
     guess = 1.0 if guess is None else guess
+    modes = ("constant", "dynamic", "relaxation") if costate == "auto" else (costate,)
+    best, failures, runs = None, [], {}
+    for mode in modes:
+        profile = np.ones(problem.n)
+        if mode == "relaxation":
+            from .convex import sc_dual_profile
+
+            shape = sc_dual_profile(problem)
+            if shape is None:  # no dual to follow: the mode is the constant one
+                failures.append((mode, "the relaxation gives no finite dual"))
+                continue
+            profile = shape
+        try:
+            run = _shoot(problem, mode == "dynamic", reset, guess, profile, shots, tolerance,
+                         search_shots, scan_shots, blend)  # fmt: skip
+        except SolverError as exc:
+            failures.append((mode, str(exc)))
+            continue
+        runs[mode] = run["objective_J"]
+        if best is None or run["objective_J"] < best["objective_J"]:
+            best = dict(run, costate_used=mode)
+    if best is None:
+        raise SolverError(failures[0][1] if len(failures) == 1 else "; ".join(
+            f"costate {m}: {why}" for m, why in failures))  # fmt: skip
+    policy = ECMSPolicy(best["s0"], best["dynamic"], reset, best["profile"])
+    policy.info = {k: v for k, v in best.items() if k not in ("profile", "dynamic")}
+    policy.info.update({"costate": costate, "arcs": arcs, "first_guess": guess,
+                        "guess_from": source, "objective_by_costate_J": runs})  # fmt: skip
+    return policy
+
+
+def _shoot(problem, dynamic, reset, guess, profile, shots, tolerance, search_shots, scan_shots,
+           blend):  # fmt: skip
+    """Shooting on the initial factor for one costate model (formulations/ecms.md section 3):
+    bracket and shrink to the smallest factor that meets the terminal condition, search the
+    meeting factors for the least simulated objective, then (``blend``) the switch between the
+    bracket's two factors. Returns a dict: objective_J, s0, profile, dynamic and the search's
+    figures; raises SolverError where no factor meets the condition."""
     tried = []
     st = problem.stages
     plant = problem.kernel_args()
@@ -122,21 +178,21 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots):
 
     objective = {}  # factor -> simulated objective [J] of the runs that meet the condition
 
-    def run(s):
+    def run(s, prof=profile):
         """One shot: (meets the terminal condition, final energy above the requirement [J]
-        or NaN when the battery could not cover the demand)."""
+        or NaN when the battery could not cover the demand, status); the objective of a
+        meeting run with the route's profile is kept in ``objective``."""
         e_end, short = shot(s, dynamic, reset, problem.soc_batt_initial, problem.e_sc_initial,
                             st.P_D, st.brake_cap, st.dt, problem.current_weight, plant,
-                            out)  # fmt: skip
+                            prof, out)  # fmt: skip
         status = "infeasible" if short > 0 else ("ok" if e_end >= e_req else "terminal_violated")
         tried.append((s, status))
-        if status == "ok":
+        if status == "ok" and prof is profile:
             objective[s] = objective_j(out, st.dt, problem.current_weight)
         above = e_end - e_req if short <= 0 else np.nan
-        if status != "ok":
+        if status != "ok" and prof is profile:
             misses_seen.append((s, above))
         return status == "ok", above, status
-
     # bracket: lo misses the terminal condition (SC energy too cheap), hi meets it; the step
     # from the first guess grows (2 %, 4 %, 8 %, ...), so a good guess gives a narrow bracket
     ok, _, status = run(guess)
@@ -214,9 +270,15 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots):
             run(s_)
         return objective.get(s_, np.inf)
 
+    if scan_shots:  # a log-spaced scan first (the map from s0 to the objective has jumps and
+        # narrow valleys), then the golden section between the best point's neighbours
+        grid = np.linspace(a_lo, a_hi, scan_shots)
+        vals = [cost(a) for a in grid]
+        i = int(np.argmin(vals))
+        a_lo, a_hi = grid[max(i - 1, 0)], grid[min(i + 1, scan_shots - 1)]
     g = (math.sqrt(5.0) - 1.0) / 2.0
     x1, x2 = a_hi - g * (a_hi - a_lo), a_lo + g * (a_hi - a_lo)
-    f1, f2 = cost(x1), cost(x2)
+    f1, f2 = (cost(x1), cost(x2)) if search_shots or scan_shots else (np.inf, np.inf)
     for _ in range(search_shots):
         if f1 <= f2:
             a_hi, x2, f2 = x2, x1, f1
@@ -229,12 +291,35 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots):
     if objective:
         best_s = min(objective, key=objective.get)
     searched = best_s != hi
-    policy = ECMSPolicy(best_s, dynamic, reset)
-    policy.info = {"s0": best_s, "smallest_meeting_s0": hi, "searched": searched,
-                   "costate": costate, "arcs": arcs, "first_guess": guess,
-                   "guess_from": source, "shots": len(tried),
-                   "bracket_rel_width": None if lo is None else (hi - lo) / hi}  # fmt: skip
-    return policy
+    best_j = objective.get(best_s, np.inf)
+    best_profile, best_factor, switch = profile, best_s, None
+    if blend and lo is not None:
+        # the terminal condition binds and the map from s0 to the final energy jumps over the
+        # requirement between lo (misses) and hi (meets): the factor hi on the stages before a
+        # switch k and lo after it (or lo, then hi) moves the final energy in one-stage steps;
+        # a bisection on k finds the switch nearest the miss that still meets
+        stage = np.arange(st.n)
+        for first, then in ((hi, lo), (lo, hi)):
+            def prof_at(k_sw, first=first, then=then):
+                return profile * np.where(stage < k_sw, first, then)
+
+            good, bad = (st.n, 0) if first == hi else (0, st.n)  # all hi meets, all lo misses
+            while abs(good - bad) > 1:
+                mid = (good + bad) // 2
+                if run(1.0, prof_at(mid))[0]:
+                    good = mid
+                else:
+                    bad = mid
+            if not run(1.0, prof_at(good))[0]:
+                continue
+            j = objective_j(out, st.dt, problem.current_weight)
+            if j < best_j:
+                best_j, best_profile, best_factor = j, prof_at(good), 1.0
+                switch = {"stage": int(good), "first": float(first), "then": float(then)}
+    return {"objective_J": best_j, "s0": best_factor, "profile": best_profile,
+            "dynamic": dynamic, "smallest_meeting_s0": hi, "searched": searched,
+            "blend": switch, "shots": len(tried),
+            "bracket_rel_width": None if lo is None else (hi - lo) / hi}  # fmt: skip
 
 
 register(
@@ -249,7 +334,12 @@ register(
             "first guess of the initial factor (None: the dual of the relaxation alone, "
             "solved here unless a call already did for this problem; 1.0 where it fails)",
         ),
-        "costate": ("constant", "'constant' or 'dynamic' (ds/dt = s dP_int/dE)"),
+        "costate": (
+            "auto",
+            "'constant', 'dynamic' (ds/dt = s dP_int/dE), 'relaxation' (the shape of the "
+            "relaxation's multipliers along the route, times a shot factor) or 'auto' (all "
+            "three, the least simulated objective)",
+        ),
         "arcs": (
             "reset",
             "dynamic costate on a state-constraint arc (the SC reaching its window): "
@@ -257,11 +347,21 @@ register(
         ),
         "max_shots": (40, "closed-loop runs at most per phase (bracket, then shrinking)"),
         "tolerance": (1e-3, "relative width of the final bracket of s0"),
+        "scan_shots": (
+            48,
+            "log-spaced factors scanned for the least simulated objective before the "
+            "golden section (0: golden section over the whole range)",
+        ),
         "search_shots": (
             16,
             "golden-section steps over the meeting factors for the least simulated "
-            "objective (0: the smallest meeting factor, optimal where the terminal "
-            "condition binds)",
+            "objective (0 with scan_shots=0: no search, the smallest meeting factor, "
+            "optimal where the terminal condition binds)",
+        ),
+        "blend": (
+            True,
+            "where the terminal condition binds, also try the bracket's two factors switched "
+            "at one stage (the final energy jumps over the requirement with a single factor)",
         ),
     },
     formulation="ecms.md",
