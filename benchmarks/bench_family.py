@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from emsopt.family import parse_seeds, run_family, summary
+from emsopt.family import bound_counts, parse_seeds, run_family, summary
 
 
 def main():
@@ -46,7 +46,13 @@ def main():
           f"{best.median():.4f} %, 90th percentile {best.quantile(0.9):.4f} %, max "
           f"{best.max():.4f} %")  # fmt: skip
     worst = best.sort_values().tail(5)
-    print("  loosest:", ", ".join(f"seed {s} {g:.3f} %" for s, g in worst.items()))
+    best_j = obj.where(ok).groupby(df["seed"]).min()
+    lb = bound.groupby(df["seed"]).first()
+    print("  loosest:", ", ".join(
+        f"seed {s} {g:.3f} % ({(best_j[s] - lb[s]) / 1e3:.2f} kJ above a bound of "
+        f"{lb[s] / 1e3:.1f} kJ)" for s, g in worst.items()))  # fmt: skip
+    print("bound program: " + ", ".join(f"{v} {k}" for k, v in bound_counts(df).items())
+          + " (problems)")  # fmt: skip
     piv = obj.where(ok).groupby([df["seed"], df["method"]]).first().unstack()
     if "dp" in piv:
         for m in piv.columns:

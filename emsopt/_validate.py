@@ -25,7 +25,7 @@ def integer(name: str, value, *, minimum: int = 1) -> int:
     """``value`` as an int >= minimum (a float with an integral value is accepted)."""
     try:
         ok = not isinstance(value, bool) and int(value) == value and value >= minimum
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         ok = False
     if not ok:
         raise InvalidParameterError(f"{name}: got {value!r}, valid is an integer >= {minimum}")

@@ -7,6 +7,7 @@ is not feasible makes ``solve`` exit with status 1.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tomllib
 from pathlib import Path
@@ -98,20 +99,22 @@ def cmd_solve(args):
 
     problem = _problem(args)
     options = _method_options(args.option, [args.method]).get(args.method, {})
+    for flag in ("json", "csv", "plot"):  # before the run: an output that cannot be written
+        _check_output(getattr(args, flag), f"--{flag}")
     result = solve(problem, args.method, **options)
     print(problem.describe())
     print(result.summary())
     if args.json:
         import json
 
-        Path(args.json).write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+        _make_folder(args.json).write_text(json.dumps(result.to_dict(), indent=2) + "\n")
     if args.csv:
-        result.to_pandas().to_csv(args.csv, index=False)
+        result.to_pandas().to_csv(_make_folder(args.csv), index=False)
     if args.plot:
         import matplotlib
 
         matplotlib.use("Agg")
-        result.plot().savefig(args.plot, dpi=120)
+        result.plot().savefig(_make_folder(args.plot), dpi=120)
     if not result.feasible:
         print(f"emsopt: {args.method} is not feasible on {problem.name}: {result.status}",
               file=sys.stderr)  # fmt: skip
@@ -131,23 +134,33 @@ def cmd_compare(args):
     if args.report:
         if args.sweep:
             raise InvalidParameterError("--report: one report per comparison; not with --sweep")
-        _check_report_path(args.report)
+        if Path(args.report).suffix.lower() not in (".html", ".htm"):
+            raise InvalidParameterError(f"--report: '{args.report}' should end in .html")
+
+    def prepare_outputs():  # before the run: an output that cannot be written
+        _check_output(args.report, "--report")
+        _check_output(args.json, "--json")
+        if args.out:
+            _check_output(str(Path(args.out) / "comparison.csv"), "--out")
+
     if args.sweep:
         if len(args.sweep) > 1:
             raise InvalidParameterError("--sweep: give one KEY=V1,V2,... (a key swept twice?)")
         key, raw = next(iter(_pairs(args.sweep, "--sweep", "KEY=V1,V2,...").items()))
         values = [_parse_value(v) for v in _split_values(raw)]
+        prepare_outputs()
         comp = compare_sweep(scenario, key, values, names, **per)
         print(comp.comparisons[0].problem.describe())
     else:
         problem = scenario.problem()
+        prepare_outputs()
         print(problem.describe())
         comp = compare(problem, names, progress=_progress, **per)
     print(comp.format_thesis() if args.layout == "thesis" else comp.format_table())
     written = []
     if args.out:
         out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
+        _make_folder(out / "comparison.csv")
         comp.to_csv(out / "comparison.csv")
         comp.to_json(out / "comparison.json")
         comp.thesis_table().to_csv(out / "thesis_table.csv")
@@ -159,11 +172,11 @@ def cmd_compare(args):
             comp.plot().savefig(out / "comparison.png", dpi=110)
             written.append(out / "comparison.png")
     if args.json:
-        comp.to_json(args.json)
+        comp.to_json(_make_folder(args.json))
         written.append(Path(args.json))
     if args.report:
         try:
-            written.append(Path(comp.report(args.report)))
+            written.append(Path(comp.report(_make_folder(args.report))))
         except Exception as exc:  # a figure that cannot be drawn must not lose the run
             done = ", ".join(str(w) for w in written) or "nothing else"
             print(f"emsopt: error: report: {type(exc).__name__}: {' '.join(str(exc).split())}; "
@@ -223,12 +236,32 @@ def cmd_sweep(args):
     return 0
 
 
-def _check_report_path(path):
-    """Before the run: the name must end in .html; its folder is made (as --out's is)."""
+def _check_output(path, flag: str) -> None:
+    """Before the run, without writing anything: an output file must be writable once the run
+    is done, its missing folders made then (the nearest existing folder above it must be a
+    writable folder), so that a long run never ends in a failed write and a refused input
+    leaves nothing behind."""
+    if not path:
+        return
     p = Path(path)
-    if p.suffix.lower() not in (".html", ".htm"):
-        raise InvalidParameterError(f"--report: '{path}' should end in .html")
+    if p.is_dir():
+        raise InvalidParameterError(f"{flag}: '{path}' is a folder; give a file name")
+    up = p.parent
+    while not up.exists() and up != up.parent:
+        up = up.parent
+    if not up.is_dir():
+        raise InvalidParameterError(
+            f"{flag}: cannot make the folder '{p.parent}' ('{up}' is a file, not a folder)"
+        )
+    if not os.access(up, os.W_OK | os.X_OK):
+        raise InvalidParameterError(f"{flag}: cannot write into '{up}' (no permission)")
+
+
+def _make_folder(path) -> Path:
+    """After the run: the output's missing folders (checked writable by _check_output)."""
+    p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
+    return p
 
 
 def _progress(i, n, name, result):
@@ -248,15 +281,27 @@ def _dask_arguments(p, unit: str) -> None:
                    help="skip the convex bound (no gap_pct)")  # fmt: skip
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse with its usage errors in one line (``emsopt solve: error: ...``), exit 2, like
+    every other user mistake; ``--help`` still prints the whole usage."""
+
+    def error(self, message):
+        sys.stderr.write(f"{self.prog}: error: {' '.join(message.split())} "
+                         f"(see '{self.prog} --help')\n")  # fmt: skip
+        sys.exit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
     from .scenario import DEFAULT_SCENARIO
 
-    parser = argparse.ArgumentParser(
+    parser = _OneLineParser(
         prog="emsopt",
         description="Energy management of battery + supercapacitor vehicles: compare methods "
         "on one route model and one plant.",
     )
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--version", action="version", version=f"emsopt {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_OneLineParser)
     sub.add_parser("scenarios", help="list the bundled scenarios").set_defaults(func=cmd_scenarios)
     sub.add_parser("methods", help="list the registered methods and their options").set_defaults(
         func=cmd_methods

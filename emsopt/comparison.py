@@ -187,6 +187,8 @@ class Comparison:
         """Battery power, SC power and both SoCs per method, over distance (or time)."""
         import matplotlib.pyplot as plt
 
+        from .figures import plain_text
+
         st = self.problem.stages
         x, xlabel = st.plot_axis()
         fig, ax = plt.subplots(4, 1, figsize=(11, 10), sharex=True)
@@ -194,15 +196,16 @@ class Comparison:
         ax[0].set_ylabel("demand P_D [kW]")
         e_max = self.problem.supercapacitor.energy_max_j
         for r in self.results:
-            ax[1].step(x[:-1], r["P_B"] / 1e3, where="post", lw=0.7, label=r.method)
-            ax[2].plot(x, r.soc * 100, lw=0.9, label=r.method)
-            ax[3].plot(x, r.e_sc / e_max * 100, lw=0.9, label=r.method)
+            name = plain_text(r.method)
+            ax[1].step(x[:-1], r["P_B"] / 1e3, where="post", lw=0.7, label=name)
+            ax[2].plot(x, r.soc * 100, lw=0.9, label=name)
+            ax[3].plot(x, r.e_sc / e_max * 100, lw=0.9, label=name)
         ax[1].set_ylabel("battery P_B [kW]")
         ax[2].set_ylabel("battery SoC [%]")
         ax[3].set_ylabel("SC SoC [%]")
         ax[3].set_xlabel(xlabel)
         ax[1].legend(loc="upper right", fontsize=8)
-        ax[0].set_title(f"comparison on {self.problem.name}")
+        ax[0].set_title(f"comparison on {plain_text(self.problem.name)}")
         fig.tight_layout()
         return fig
 

@@ -38,6 +38,7 @@ import math
 import numpy as np
 
 from .errors import InvalidParameterError
+from .limits import MAX_FAMILY_SEEDS, check_size
 
 FAMILY_VERSION = 1
 FAMILY_KINDS = ("mixed", "bus", "car")
@@ -205,12 +206,11 @@ def parse_seeds(text: str) -> list[int]:
                 lo, hi = int(a), int(b)
                 if hi <= lo:
                     raise ValueError
-                if hi - lo > 1_000_000:
-                    raise InvalidParameterError(
-                        f"family seeds: range '{part}' has {hi - lo} seeds; at most 1,000,000"
-                    )
+                check_size("family seeds", len(seeds) + hi - lo, MAX_FAMILY_SEEDS, "seeds",
+                           f"the range '{part}' has {hi - lo:,}")  # fmt: skip
                 seeds.extend(range(lo, hi))
             else:
+                check_size("family seeds", len(seeds) + 1, MAX_FAMILY_SEEDS, "seeds")
                 seeds.append(int(part))
         except ValueError:
             raise InvalidParameterError(

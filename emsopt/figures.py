@@ -27,6 +27,12 @@ LOSSES = (
 )
 
 
+def plain_text(text) -> str:
+    """User text (a scenario, route or method name) for a figure, shown as typed: matplotlib
+    reads a pair of '$' as math (and fails on an unbalanced one), so each '$' is escaped."""
+    return str(text).replace("$", r"\$")
+
+
 def _plt():
     import matplotlib.pyplot as plt  # late: importing emsopt does not load matplotlib
 
@@ -52,7 +58,7 @@ def demand_figure(problem):
         ax2.set_ylabel("elevation [m]", color="tab:green")
     e = st.energy_summary()
     ax.set_title(
-        f"{problem.name}: {st.n} stages, {st.ds.sum() / 1000:.2f} km, "
+        f"{plain_text(problem.name)}: {st.n} stages, {st.ds.sum() / 1000:.2f} km, "
         f"+{e['bus_positive_J'] / 3.6e6:.2f} / {e['bus_negative_J'] / 3.6e6:.2f} kWh at the bus"
     )
     fig.tight_layout()
@@ -82,9 +88,9 @@ def _per_method_panels(comp, top, bottom, labels, step, window=None):
     for r in comp.results:
         for axis, values in ((ax[0], top(r)), (ax[1], bottom(r))):
             if step:
-                axis.step(x[:-1], values, where="post", lw=0.7, label=r.method)
+                axis.step(x[:-1], values, where="post", lw=0.7, label=plain_text(r.method))
             else:
-                axis.plot(x, values, lw=0.9, label=r.method)
+                axis.plot(x, values, lw=0.9, label=plain_text(r.method))
     ax[0].set_ylabel(labels[0])
     ax[1].set_ylabel(labels[1])
     ax[1].set_xlabel(xlabel)
@@ -120,7 +126,7 @@ def soc_figure(comp):
 def losses_figure(comp):
     """Stacked bars per method: battery, SC, converter losses and friction braking [kWh]."""
     plt = _plt()
-    names = [r.method for r in comp.results]
+    names = [plain_text(r.method) for r in comp.results]
     fig, ax = plt.subplots(figsize=(11, 4.2))
     bottom = np.zeros(len(names))
     for key, label in LOSSES:
@@ -149,7 +155,7 @@ def tradeoff_figure(comp):
             continue
         kind = method_class(r.method, r.options).split(" p=")[0]
         t = max(r.metrics["solve_time_s"], 1e-4)
-        label = r.method
+        label = plain_text(r.method)
         if gap < 0:  # below a certified bound: a bug somewhere, never hidden
             label += f" (BELOW THE BOUND: {gap:.2g} %)"
             ax.scatter([t], [1e-4], marker="X", s=80, color="red")

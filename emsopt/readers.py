@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import csv
+import difflib
 import io
 import math
 from importlib import resources
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InvalidRouteError, UnknownNameError
+from .limits import MAX_DURATION_S, MAX_GRADE, MAX_SPEED_MPS, check_range
 from .route import Route
 from .route import finite_array as _column
 
@@ -78,6 +80,7 @@ def from_cycle(
         raise InvalidRouteError(f"{name}: {t.size} sample(s); a drive cycle needs at least 2")
     if v.size != t.size:
         raise InvalidRouteError(f"{name}: {t.size} times but {v.size} speeds")
+    check_range("time", t - t[0], 0.0, MAX_DURATION_S, "s after the first sample", name)
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         i = int(bad[0]) + 1
@@ -100,6 +103,7 @@ def _elevation(name, ds, grade, elevation_m):
     if elevation_m is not None:
         return _column("elevation_m", elevation_m)
     g = np.zeros(ds.size + 1) if grade is None else _column("grade", grade)
+    check_range("grade", g, -MAX_GRADE, MAX_GRADE, "(rise over run)", name)
     theta = np.arctan(0.5 * (g[:-1] + g[1:]))
     return np.concatenate([[0.0], np.cumsum(ds * np.sin(theta))])
 
@@ -145,9 +149,16 @@ def read_csv(path, *, name: str | None = None) -> Route:
     """A route from a CSV file (columns as in the module docstring)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as exc:
         raise InvalidRouteError(f"cannot read CSV route '{path}': {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8-sig")  # a byte-order mark (spreadsheet exports) is accepted
+    except UnicodeDecodeError as exc:
+        raise InvalidRouteError(
+            f"{path}: not a UTF-8 text file (byte {exc.start} is 0x{raw[exc.start]:02x}); "
+            "save the CSV as UTF-8"
+        ) from None
     route = _read_csv_text(text, source=str(path))
     object.__setattr__(route, "name", name or path.stem)
     return route
@@ -164,9 +175,18 @@ def _read_csv_text(text: str, *, source: str) -> Route:
         "elevation_m", "grade", "grade_pct", "dwell_s",
     }  # fmt: skip
     unknown = [h for h in header if h not in known]
-    if unknown:
+    if unknown and len(unknown) == len(header):  # not a header at all: quote none of it
         raise InvalidRouteError(
-            f"{source}: unknown column '{unknown[0]}'; valid columns are {', '.join(sorted(known))}"
+            f"{source}: the first line is not a header of known columns; a route CSV starts "
+            f"with a header of {', '.join(sorted(known))}"
+        )
+    if unknown:
+        shown = unknown[0] if len(unknown[0]) <= 32 else unknown[0][:29] + "..."
+        close = difflib.get_close_matches(unknown[0], sorted(known), n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        raise InvalidRouteError(
+            f"{source}: unknown column {shown!r}{hint}; valid columns are "
+            f"{', '.join(sorted(known))}"
         )
     if len(set(header)) != len(header):
         raise InvalidRouteError(f"{source}: a column name appears twice in the header {header}")
@@ -209,7 +229,7 @@ def _read_csv_text(text: str, *, source: str) -> Route:
             raise InvalidRouteError(
                 f"{source}: a time-based CSV (time_s) takes no distance or dwell column"
             )
-        return from_cycle(cols["time_s"], v, grade, elevation, name="csv", source=source)
+        return from_cycle(cols["time_s"], v, grade, elevation, name=source, source=source)
     if "distance_m" in cols:
         s = cols["distance_m"]
     elif "distance_km" in cols:
@@ -219,7 +239,8 @@ def _read_csv_text(text: str, *, source: str) -> Route:
             f"{source}: no time_s or distance column; add time_s (a drive cycle) or "
             "distance_m (a profile along the road)"
         )
-    return from_profile(s, v, grade, elevation, dwell_s=cols.get("dwell_s"), source=source)
+    return from_profile(s, v, grade, elevation, dwell_s=cols.get("dwell_s"), name=source,
+                        source=source)
 
 
 def from_profile(
@@ -235,6 +256,7 @@ def from_profile(
     stops_s, stops_dwell = np.zeros(0), np.zeros(0)
     if dwell_s is not None:
         d = _column("dwell_s", dwell_s)
+        check_range("dwell", d, 0.0, MAX_DURATION_S, "s", name)
         bad = np.flatnonzero((d > 0) & (v > 0))
         if bad.size:
             raise InvalidRouteError(
@@ -289,6 +311,10 @@ def read_gpx(
     lat = np.array([p.latitude for p in pts], float)
     lon = np.array([p.longitude for p in pts], float)
     ele = np.array([p.elevation for p in pts], float)
+    for what, values, lo, hi, unit in (("latitude", lat, -90.0, 90.0, "degrees"),
+                                       ("longitude", lon, -180.0, 180.0, "degrees"),
+                                       ("elevation (<ele>)", ele, -500.0, 9000.0, "m")):  # fmt: skip
+        check_range(f"{what} of point", values, lo, hi, unit, str(path))
     dx = geodesic_distance_m(lat[:-1], lon[:-1], lat[1:], lon[1:])
     x = np.concatenate([[0.0], np.cumsum(dx)])
     if x[-1] <= 0:
@@ -472,3 +498,5 @@ def _check_speed(name, v):
         raise InvalidRouteError(
             f"{name}: negative speed {v[bad[0]]} m/s at index {bad[0]}; valid is speed >= 0"
         )
+    # a speed no road vehicle has (1e308 m/s overflowed the distance to a 0.01 km route)
+    check_range("speed", v, 0.0, MAX_SPEED_MPS, "m/s", name)

@@ -264,6 +264,8 @@ class Result:
         axes[2].set_ylabel("SoC [%]")
         axes[2].set_xlabel(xlabel)
         axes[2].legend(loc="lower left")
-        axes[0].set_title(f"{self.method} on {self.problem.name}")
+        from .figures import plain_text
+
+        axes[0].set_title(f"{plain_text(self.method)} on {plain_text(self.problem.name)}")
         fig.tight_layout()
         return fig

@@ -216,8 +216,16 @@ class Route:
         continues from lap to lap; a lap must end at the speed it starts with."""
         from ._validate import integer, positive
 
+        from .limits import MAX_DURATION_S, MAX_ROUTE_POINTS, check_size
+
         laps = integer("laps", laps)
         lap_stop_s = positive("lap_stop_s", lap_stop_s, allow_zero=True)
+        if lap_stop_s > MAX_DURATION_S:
+            raise InvalidRouteError(f"lap_stop_s: got {lap_stop_s:g} s; valid is 0 to "
+                                    f"{MAX_DURATION_S:g} s")  # fmt: skip
+        check_size("laps", laps * (self.s_m.size - 1 + 2 * self.stop_s_m.size) + 1,
+                   MAX_ROUTE_POINTS, "route points",
+                   f"{laps:,} laps of {self.s_m.size:,} points each")  # fmt: skip
         if laps == 1 and lap_stop_s == 0.0:
             return self
         v0, v1 = self.v_mps[0], self.v_mps[-1]

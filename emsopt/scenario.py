@@ -179,7 +179,18 @@ def resolve_key(key: str):
         if len(hits) == 1:
             return hits[0], key
     valid = [f"{s}.{k}" if s else k for s, keys in SCHEMA.items() for k in keys]
-    raise InvalidParameterError(f"unknown scenario key '{key}'; valid keys: {', '.join(valid)}")
+    bare = [k for keys in SCHEMA.values() for k in keys]
+    raise InvalidParameterError(f"unknown scenario key '{key}'; {_suggest(key, valid + bare)}")
+
+
+def _suggest(key: str, valid) -> str:
+    """'did you mean ...?' for the closest valid name, else the list of valid names."""
+    import difflib
+
+    close = difflib.get_close_matches(str(key), list(dict.fromkeys(valid)), n=1, cutoff=0.6)
+    if close:
+        return f"did you mean '{close[0]}'?"
+    return f"valid keys: {', '.join(dict.fromkeys(valid))}"
 
 
 def _coerce(key, raw, typ):
@@ -232,14 +243,13 @@ def load_scenario(name_or_path=DEFAULT_SCENARIO, overrides: dict | None = None) 
             for k, v in value.items():
                 if k not in SCHEMA[key]:
                     raise InvalidParameterError(
-                        f"scenario '{name_or_path}': unknown key '{k}' in [{key}]; valid keys: "
-                        f"{', '.join(SCHEMA[key])}"
+                        f"scenario '{name_or_path}': unknown key '{k}' in [{key}]; "
+                        f"{_suggest(k, SCHEMA[key])}"
                     )
                 value[k] = _coerce(f"{key}.{k}", v, SCHEMA[key][k][0])
         elif key not in SCHEMA[""]:
             raise InvalidParameterError(
-                f"scenario '{name_or_path}': unknown key '{key}'; valid top-level keys: "
-                f"{', '.join(SCHEMA[''])}"
+                f"scenario '{name_or_path}': unknown key '{key}'; {_suggest(key, SCHEMA[''])}"
             )
     scenario = Scenario(data, base, source)
     return scenario.with_overrides(overrides) if overrides else scenario

@@ -12,12 +12,17 @@ from .simulate import simulate
 REFERENCE_METHOD = "battery_only_no_regen"
 
 
-def reference_soc_delta(problem: PowerSplitProblem) -> float:
-    """Battery SoC drop of the reference (battery only, no recuperation), cached per problem."""
+def reference_soc_delta(problem: PowerSplitProblem) -> float | None:
+    """Battery SoC drop of the reference (battery only, no recuperation), cached per problem;
+    None where the reference itself is not feasible on the problem (its battery cannot cover
+    the demand alone, or it misses the SC's terminal condition): an improvement over a run
+    that is not a valid trajectory means nothing, so improvement_pct is left empty."""
     if "reference_soc_delta" not in problem._cache:
         spec = get_method(REFERENCE_METHOD)
         res = simulate(problem, spec.build(problem), method=REFERENCE_METHOD)
-        problem._cache["reference_soc_delta"] = res.metrics["soc_batt_delta"]
+        problem._cache["reference_soc_delta"] = (
+            res.metrics["soc_batt_delta"] if res.feasible else None
+        )
     return problem._cache["reference_soc_delta"]
 
 
@@ -25,7 +30,8 @@ def solve(problem: PowerSplitProblem, method: str, **options) -> Result:
     """Build ``method``'s Plan or Policy for ``problem`` with ``options`` and simulate it.
 
     Unknown methods and options raise; the time the method spends (planning, and deciding in
-    closed loop) is solve_time_s; improvement_pct is against battery only without recuperation.
+    closed loop) is solve_time_s; improvement_pct is against battery only without recuperation
+    (empty where that reference is not feasible on the problem).
     """
     spec = get_method(method)
     opts = spec.resolve_options(options)

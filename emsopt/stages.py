@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InvalidParameterError
+from .limits import MAX_STAGES, check_size
 from .powertrain import Powertrain
 from .route import Route
 
@@ -168,7 +169,9 @@ def position_kinematics(route: Route, ds: float = 20.0, dt_mode: str = "instant"
             f"dt_mode: got {dt_mode!r}, valid is one of {', '.join(DT_MODES)}"
         )
     s0, length = route.s_m[0], route.length_m
-    n = max(1, math.ceil(length / ds - 1e-9))
+    n = check_size("ds_m", math.ceil(length / ds - 1e-9) + route.stop_s_m.size, MAX_STAGES,
+                   "position stages", f"the route is {length:.6g} m long; give a longer stage")  # fmt: skip
+    n = max(1, n - route.stop_s_m.size)
     bounds = s0 + np.minimum(np.arange(n + 1) * ds, length)
     bounds[-1] = route.s_m[-1]
     # Cut the grid at every point of zero speed (stops): a stage never spans a stop, where
@@ -228,7 +231,10 @@ def time_kinematics(route: Route, dt: float = 1.0) -> dict:
     # a relative tolerance: a timeline that ends a rounding error past a whole number of stages
     # (8071.0000000167 s at dt = 1 s) gets no sub-microsecond last stage; the last stage may be
     # up to 1e-6 dt longer than dt instead
-    n = max(1, math.ceil(total / dt - STAGE_COUNT_RTOL))
+    n = check_size("dt_s", math.ceil(total / dt - STAGE_COUNT_RTOL), MAX_STAGES, "time stages",
+                   f"the route lasts {total:.6g} s; give a longer stage duration or position "
+                   "stages")  # fmt: skip
+    n = max(1, n)
     tb = np.minimum(np.arange(n + 1) * dt, total)
     tb[-1] = total
     i = np.clip(np.searchsorted(T, tb, side="right") - 1, 0, T.size - 2)

@@ -21,7 +21,9 @@ stop, such a row is not written, and its cell runs again on resume).
 
 The cells run on ``dask.distributed``: a local cluster of ``workers`` processes by default (one
 thread each, numba limited to ``threads_per_worker`` threads), or an existing cluster given by
-its scheduler address. The workers are separate processes: a method registered in a notebook
+its scheduler address. The local cluster listens on the loopback interface only (127.0.0.1,
+free ports, no dashboard). A scheduler address the user gives is trusted: its workers run
+the cells' code and unpickle what the client sends, so give only a cluster you control. The workers are separate processes: a method registered in a notebook
 or script must be registered in an importable module the workers import too (a cell of a
 method they do not know fails with UnknownNameError). A cell's identity hashes the scenario's
 resolved values (an edited scenario file makes new cells), the method's resolved options and
@@ -476,8 +478,11 @@ def _run_on_dask(cells, table, scheduler, workers, threads, bound, bar):
                 f"sweep: cannot reach the Dask scheduler at '{scheduler}' ({exc})"
             ) from None
     else:
+        # on loopback only: the scheduler, the workers and the scheduler's HTTP routes (health,
+        # metrics; no dashboard) on a free port of 127.0.0.1, never 8787 on every interface
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)  # fmt: skip
+                               host="127.0.0.1", dashboard_address=None, silence_logs=50,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})  # fmt: skip
         client = Client(cluster)
     try:
         # each problem's bound once, as a task of its own ahead of the cells (a worker that
@@ -518,6 +523,17 @@ def _run_on_dask(cells, table, scheduler, workers, threads, bound, bar):
             else:
                 waiting[key].append(row)
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        # a worker's connection closing while the cluster shuts down is logged by distributed
+        # as an error with its traceback (CommClosedError): not the user's concern, and every
+        # result is already in the table, so the shutdown is quiet
+        import logging
+
+        log = logging.getLogger("distributed")
+        level = log.level
+        log.setLevel(logging.CRITICAL)
+        try:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        finally:
+            log.setLevel(level)

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _validate as check
+from .errors import InvalidParameterError
+from .limits import MASS_RANGE_KG
 
 GRAVITY_M_S2 = 9.80665  # standard gravity (the seed rounds to 9.8)
 
@@ -33,6 +35,11 @@ class Vehicle:
         set_ = object.__setattr__
         for key in ("mass_kg", "frontal_area_m2", "air_density_kg_m3", "tyre_radius_m"):
             set_(self, key, check.positive(f"vehicle {key}", getattr(self, key)))
+        low, high = MASS_RANGE_KG
+        if not low <= self.mass_kg <= high:  # a value no road vehicle has
+            raise InvalidParameterError(
+                f"vehicle mass_kg: got {self.mass_kg:g} kg; valid is {low:g} to {high:g} kg"
+            )
         for key in ("drag_coefficient", "rolling_coefficient", "rotating_mass_factor"):
             set_(self, key, check.positive(f"vehicle {key}", getattr(self, key), allow_zero=True))
 

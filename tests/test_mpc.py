@@ -75,3 +75,25 @@ def test_program_stages_option(lap):
     assert r.info["program_stages"] == 40 and r.status == "ok"
     with pytest.raises(InvalidParameterError, match="program_stages"):
         emsopt.solve(lap, "mpc", program_stages=1)
+
+
+def test_reduced_accuracy_solves_are_in_the_info_and_one_warning(lap, monkeypatch):
+    """Issue 13: the solver's "Solution may be inaccurate" was only a cvxpy warning per step,
+    not in the result. Here every third horizon program reports optimal_inaccurate: the count
+    and the first stage are in result.info, with one RuntimeWarning at the route's end."""
+    from emsopt.methods.mpc import MPCPolicy
+
+    real = MPCPolicy._solve
+    calls = []
+
+    def flaky(self):
+        status = real(self)
+        calls.append(status)
+        return "optimal_inaccurate" if len(calls) % 3 == 0 and status == "optimal" else status
+
+    monkeypatch.setattr(MPCPolicy, "_solve", flaky)
+    with pytest.warns(RuntimeWarning, match="reduced accuracy") as record:
+        r = emsopt.solve(lap, "mpc", horizon=10)
+    assert len([w for w in record if "reduced accuracy" in str(w.message)]) == 1
+    assert r.info["inaccurate_solves"] == len(calls) // 3 > 0
+    assert r.info["first_inaccurate_stage"] == 2

@@ -421,8 +421,13 @@ class SCGrid:
     """The SC energy grid of a problem and its constant SC/converter arguments."""
 
     def __init__(self, problem, points: int):
+        from ..limits import MAX_DP_CELLS, check_size
+
         sc = problem.supercapacitor
-        self.e = energy_grid(problem, integer("dp: grid_points", points, minimum=3))
+        points = integer("dp: grid_points", points, minimum=3)
+        check_size("dp: grid_points", points * problem.n, MAX_DP_CELLS, "DP cells",
+                   f"{points:,} points x {problem.n:,} stages; give fewer grid points")  # fmt: skip
+        self.e = energy_grid(problem, points)
         self.points = int(self.e.size)
         conv = problem.powertrain.converter
         p_bp, eta, p_rated = conv.kernel_args()

@@ -25,6 +25,7 @@ always runs the true demand, and the present stage's demand is known.
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
@@ -157,6 +158,7 @@ class MPCPolicy(Policy):
         self.build_s = time.perf_counter() - t0
         self.solver = VARIANTS[self.variant]
         self.step_s, self.solver_s, self.cvxpy_s, self.relaxed = [], [], [], 0
+        self.inaccurate = []  # stages whose program the solver solved to reduced accuracy
         self.plant = problem.kernel_args()
         self.info = {"horizon": p, "program_stages": self.m, "variant": self.variant,
                      "solver": self.solver, "prediction": self.prediction}  # fmt: skip
@@ -166,11 +168,16 @@ class MPCPolicy(Policy):
 
         t0 = time.perf_counter()
         try:
-            if self.solver == "OSQP":
-                self.prog.cp_problem.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-4,
-                                           eps_rel=1e-4, max_iter=20000, polishing=False)  # fmt: skip
-            else:
-                self.prog.cp_problem.solve(solver=cp.CLARABEL)
+            # cvxpy's per-solve "Solution may be inaccurate" warning is replaced by the count
+            # in the result's info and one warning at the route's end (decide)
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                if self.solver == "OSQP":
+                    self.prog.cp_problem.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-4,
+                                               eps_rel=1e-4, max_iter=20000,
+                                               polishing=False)  # fmt: skip
+                else:
+                    self.prog.cp_problem.solve(solver=cp.CLARABEL)
         except cp.error.SolverError as exc:
             raise SolverError(f"mpc: solver {self.solver} failed: {exc}") from None
         self.step_s.append(time.perf_counter() - t0)
@@ -186,6 +193,8 @@ class MPCPolicy(Policy):
             step_median_s=float(np.median(self.step_s)),
             solver_median_s=float(np.median(self.solver_s)),
             cvxpy_overhead_median_s=float(np.median(self.cvxpy_s)),
+            inaccurate_solves=len(self.inaccurate),
+            first_inaccurate_stage=self.inaccurate[0] if self.inaccurate else None,
         )  # fmt: skip
 
     def decide(self, k, state) -> float:
@@ -209,10 +218,19 @@ class MPCPolicy(Policy):
                     f"mpc: at stage {k} the horizon's program is {status} even without its "
                     f"terminal target (solver {self.solver}); the stage cannot be served"
                 )
+        if status == "optimal_inaccurate":
+            self.inaccurate.append(k)
         e_next = float(self.prog.e.value[1]) * E0
         if k == st.n - 1:  # the last stage: the terminal condition, not the solver's tolerance
             e_next = max(e_next, self.e_term)
         self._report()
+        if k == st.n - 1 and self.inaccurate:
+            warnings.warn(
+                f"mpc: the solver ({self.solver}) solved {len(self.inaccurate)} of "
+                f"{len(self.step_s)} horizon programs to reduced accuracy only "
+                f"(optimal_inaccurate), first at stage {self.inaccurate[0]}; every decision "
+                "ran through the plant, so the trajectory is the plant's (result.info)",
+                RuntimeWarning, stacklevel=2)  # fmt: skip
         return internal_power_request((state.e_sc - e_next) / st.dt[k], st.P_D[k],
                                       state.soc_batt, state.e_sc, st.dt[k], self.plant)  # fmt: skip
 

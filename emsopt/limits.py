@@ -1,0 +1,66 @@
+"""Limits on what an input may make emsopt allocate, and on physically plausible values.
+
+Sizes derived from input (stages from a route's duration or length and the stage size, route
+points from laps, DP cells from grid points and stages, seeds of a family run) are checked
+against these limits *before* any array is made, so that no input value, however large, makes
+the program allocate without bound: it gets an :class:`InvalidParameterError` naming the key,
+the size it would need and the limit. Values no road vehicle has (a speed of 1e308 m/s, a
+latitude of 148 degrees) are refused with their index and value instead of overflowing
+silently. The limits are module constants, documented here; a study that needs more changes
+them deliberately (``emsopt.limits.MAX_STAGES = ...``) rather than by accident.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import InvalidParameterError, InvalidRouteError
+
+#: stages of one problem: 2 million is 23 days at 1 s per stage, or 40,000 km at 20 m
+MAX_STAGES = 2_000_000
+#: points (knots) of one route, after its laps are repeated
+MAX_ROUTE_POINTS = 10_000_000
+#: cells of one DP pass, grid points x stages (its tables hold a few numbers per cell)
+MAX_DP_CELLS = 250_000_000
+#: seeds of one family run (each seed is a problem and a row per method)
+MAX_FAMILY_SEEDS = 1_000_000
+
+#: the fastest a road vehicle of this field goes [m/s] (540 km/h)
+MAX_SPEED_MPS = 150.0
+#: the steepest road grade (rise over run); the steepest public roads are about 0.35
+MAX_GRADE = 1.0
+#: the longest a route may last [s] (ten years), and the longest single stop
+MAX_DURATION_S = 3.2e8
+#: vehicle mass range [kg]
+MASS_RANGE_KG = (1.0, 1.0e6)
+
+
+def check_size(key: str, size: float, limit: int, what: str, hint: str = "") -> int:
+    """``size`` as an int, or InvalidParameterError naming ``key``, the size and the limit
+    (``what``: what is counted, ``hint``: how to stay within it)."""
+    if not math.isfinite(size) or size > limit:
+        shown = f"{size:,.0f}" if math.isfinite(size) else str(size)
+        name = {MAX_STAGES: "MAX_STAGES", MAX_ROUTE_POINTS: "MAX_ROUTE_POINTS",
+                MAX_DP_CELLS: "MAX_DP_CELLS", MAX_FAMILY_SEEDS: "MAX_FAMILY_SEEDS"}.get(limit)  # fmt: skip
+        where = f" (emsopt.limits.{name})" if name else ""
+        raise InvalidParameterError(
+            f"{key}: this would make {shown} {what}; the limit is {limit:,}{where}"
+            + (f"; {hint}" if hint else "")
+        )
+    return int(size)
+
+
+def check_range(what: str, values, low: float, high: float, unit: str, source: str = "") -> None:
+    """Every value within [low, high], else InvalidRouteError naming the first bad index and
+    value (``source``: the file or route, put in front)."""
+    a = np.asarray(values, dtype=float).ravel()
+    with np.errstate(invalid="ignore"):
+        bad = np.flatnonzero(~((a >= low) & (a <= high)))
+    if bad.size:
+        i = int(bad[0])
+        where = f"{source}: " if source else ""
+        raise InvalidRouteError(
+            f"{where}{what} at index {i} is {a[i]:.6g} {unit}; valid is {low:g} to {high:g} {unit}"
+        )
