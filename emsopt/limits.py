@@ -33,6 +33,9 @@ MAX_SPEED_MPS = 150.0
 MAX_GRADE = 1.0
 #: the longest a route may last [s] (ten years), and the longest single stop
 MAX_DURATION_S = 3.2e8
+#: the shortest stage [s]: powers are energies over durations, and a subnormal dwell
+#: (5e-324 s) made them overflow to NaN in the relaxation
+MIN_STAGE_S = 1e-6
 #: vehicle mass range [kg]
 MASS_RANGE_KG = (1.0, 1.0e6)
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InvalidRouteError, UnknownNameError
-from .limits import MAX_DURATION_S, MAX_GRADE, MAX_SPEED_MPS, check_range
+from .limits import MAX_DURATION_S, MAX_GRADE, MAX_SPEED_MPS, MIN_STAGE_S, check_range
 from .route import Route
 from .route import finite_array as _column
 
@@ -257,6 +257,12 @@ def from_profile(
     if dwell_s is not None:
         d = _column("dwell_s", dwell_s)
         check_range("dwell", d, 0.0, MAX_DURATION_S, "s", name)
+        short = np.flatnonzero((d > 0) & (d < MIN_STAGE_S))
+        if short.size:
+            raise InvalidRouteError(
+                f"{name}: dwell at index {short[0]} is {d[short[0]]:.3g} s; valid is 0 (no stop) "
+                f"or at least {MIN_STAGE_S:g} s"
+            )
         bad = np.flatnonzero((d > 0) & (v > 0))
         if bad.size:
             raise InvalidRouteError(

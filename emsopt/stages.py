@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InvalidParameterError
-from .limits import MAX_STAGES, check_size
+from .limits import MAX_STAGES, MIN_STAGE_S, check_size
 from .powertrain import Powertrain
 from .route import Route
 
@@ -83,10 +83,12 @@ class Stages:
                 raise InvalidParameterError(
                     f"stages {name}: value at stage {bad[0]} is {a[bad[0]]}, not finite"
                 )
-        bad = np.flatnonzero(~(np.asarray(self.dt, dtype=float) > 0))
+        bad = np.flatnonzero(~(np.asarray(self.dt, dtype=float) >= MIN_STAGE_S))
         if bad.size:
             raise InvalidParameterError(
-                f"stages dt: {self.dt[bad[0]]} s at stage {bad[0]}; valid is dt > 0"
+                f"stages dt: {self.dt[bad[0]]:.6g} s at stage {bad[0]}; valid is dt >= "
+                f"{MIN_STAGE_S:g} s (a stage shorter than that makes the stage's powers "
+                "overflow: check the route's dwell times and the stage size)"
             )
 
     @property

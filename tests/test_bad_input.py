@@ -250,3 +250,20 @@ def test_numpy_overflow_is_never_the_only_sign(files):
     with np.errstate(all="raise"):
         with pytest.raises(EmsoptError, match="speed"):
             emsopt.readers.read_csv(files / "speed_1e308.csv")
+
+
+def test_a_subnormal_dwell_is_refused_not_a_nan_later():
+    """A dwell of 5e-324 s made a 5e-324 s stage, and the relaxation's powers overflowed to NaN
+    (dp, convex and nlp failed with "decide() returned nan"). Refused where it is read, and a
+    hand-made Stages with such a stage is refused too."""
+    from emsopt.readers import from_profile
+
+    with pytest.raises(EmsoptError, match=r"dwell at index 2 is 4.94e-324 s"):
+        from_profile([0, 50, 100, 150, 200], [0, 5, 0, 5, 0], dwell_s=[0, 0, 5e-324, 0, 0])
+    st = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem().stages
+    import dataclasses
+
+    dt = st.dt.copy()
+    dt[3] = 1e-9
+    with pytest.raises(EmsoptError, match="stages dt: 1e-09 s at stage 3"):
+        dataclasses.replace(st, dt=dt)
