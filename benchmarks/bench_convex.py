@@ -49,7 +49,13 @@ def main():
     print("\n1b. the default bound: first pass (the relaxation alone, its plan simulated: an "
           "upper bound J_ub),\n    the SoC band of trajectories no worse than J_ub, the joint "
           "envelope on it, the second solve")  # fmt: skip
-    from emsopt.methods.convex import joint_envelope, lower_bound, plan_upper_bound, soc_band
+    from emsopt.methods.convex import (
+        INTERNAL_EPS_W,
+        joint_envelope,
+        lower_bound,
+        plan_upper_bound,
+        soc_band,
+    )
 
     best = None
     for _ in range(3):
@@ -59,15 +65,18 @@ def main():
         t_ub = time.perf_counter() - t0
         s_lo, s_hi = soc_band(fresh, j_ub)
         rows, _, _ = joint_envelope(fresh, upper_bound_J=j_ub)
+        rows_i, _, _ = joint_envelope(fresh, eps_w=INTERNAL_EPS_W, upper_bound_J=j_ub,
+                                      coordinate="internal")  # fmt: skip
         t_env = time.perf_counter() - t0 - t_ub
         lb = lower_bound(fresh)
         total = time.perf_counter() - t0
         if best is None or total < best[0]:
-            best = (total, t_ub, t_env, total - t_ub - t_env, rows.size, j_ub, lb,
+            best = (total, t_ub, t_env, total - t_ub - t_env, rows.size, rows_i.size, j_ub, lb,
                     float(np.max(s_hi - s_lo)))  # fmt: skip
-    total, t_ub, t_env, t_solve, lines, j_ub, lb, width = best
+    total, t_ub, t_env, t_solve, lines, lines_i, j_ub, lb, width = best
     print(f"   total {total:.3f} s = first pass {t_ub:.3f} s + band and lines {t_env:.3f} s "
-          f"({lines} lines, {lines / prob.n:.1f} per stage) + second solve {t_solve:.3f} s "
+          f"({lines} lines in P_sc, {lines / prob.n:.1f} per stage, and {lines_i} in P_int) "
+          f"+ second solve {t_solve:.3f} s "
           f"(best of 3)")  # fmt: skip
     print(f"   J_ub {j_ub / 3.6e6:.4f} kWh, widest SoC band {width:.4f}, bound "
           f"{lb / 3.6e6:.4f} kWh")  # fmt: skip
