@@ -18,6 +18,8 @@ simulated in well under a second and DP can evaluate 10^8 transitions per second
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -165,32 +167,74 @@ def battery_power_limits(soc, dt, voc, r, q_as, i_dis_max, i_chg_max, soc_min, s
     return _terminal_power(i_lo, voc, r), _terminal_power(i_hi, voc, r), i_lo, i_hi
 
 
+class PlantParameters(NamedTuple):
+    """The plant's parameters, built once per problem (``PowerSplitProblem.plant``) and passed
+    as one argument to the compiled stage functions, which read them by name (numba compiles
+    a NamedTuple's fields as a typed record). A new plant parameter is a new field here and a
+    value in ``PowerSplitProblem.plant``; no method changes. architecture.md section 4."""
+
+    soc_breakpoints: np.ndarray  # battery SoC table breakpoints [-]
+    ocv_v: np.ndarray  # open-circuit voltage at the breakpoints [V]
+    resistance_ohm: np.ndarray  # internal resistance at the breakpoints [Ohm]
+    capacity_as: float  # battery capacity [A s]
+    max_discharge_a: float  # battery discharge current limit [A]
+    max_charge_a: float  # battery charge current limit [A] (> 0)
+    soc_min: float  # the problem's battery SoC window [-]
+    soc_max: float
+    capacitance_f: float  # SC bank [F]
+    esr_ohm: float  # SC bank series resistance [Ohm]
+    energy_min_j: float  # the problem's SC energy window [J]
+    energy_upper_j: float
+    sc_max_current_a: float  # SC current limit [A]
+    converter_power_w: np.ndarray  # converter map: |P_cv| breakpoints [W]
+    converter_efficiency: np.ndarray  # efficiency at the breakpoints [-]
+    converter_rated_w: float  # converter rating [W]
+
+
 @njit(cache=True)
-def plant_step(
-    soc, e, u_req, brake_req, p_d, brake_cap, dt,
-    soc_bp, voc_tab, r_tab, q_as, i_dis_max, i_chg_max, soc_min, soc_max,
-    c, r_sc, e_min, e_max, i_sc_max,
-    p_bp, eta, p_rated,
-    out, k,
-):  # fmt: skip
-    """One stage of the plant (DESIGN section 4) with the saturation rules.
+def battery_stage_limits(plant, soc, dt):
+    """(Voc [V], R [Ohm], P_B,min, P_B,max [W], the currents at them [A]) of the battery at SoC
+    ``soc`` over a stage of ``dt`` [s]: current limits, real root and SoC window."""
+    voc = np.interp(soc, plant.soc_breakpoints, plant.ocv_v)
+    r = np.interp(soc, plant.soc_breakpoints, plant.resistance_ohm)
+    pb_lo, pb_hi, i_lo, i_hi = battery_power_limits(
+        soc, dt, voc, r, plant.capacity_as, plant.max_discharge_a, plant.max_charge_a,
+        plant.soc_min, plant.soc_max,
+    )  # fmt: skip
+    return voc, r, pb_lo, pb_hi, i_lo, i_hi
+
+
+@njit(cache=True)
+def sc_stage_limits(plant, e, dt):
+    """(lo, hi): the bus-side converter requests [W] the SC can serve at energy ``e`` over a
+    stage of ``dt`` [s] (window, current limit, real root, converter rating)."""
+    return sc_bus_power_limits(
+        e, dt, plant.capacitance_f, plant.esr_ohm, plant.energy_min_j, plant.energy_upper_j,
+        plant.sc_max_current_a, plant.converter_power_w, plant.converter_efficiency,
+        plant.converter_rated_w,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def plant_step(soc, e, u_req, brake_req, p_d, brake_cap, dt, plant, out, k):
+    """One stage of the plant (architecture.md section 4, formulations/plant.md) with the
+    saturation rules; ``plant`` is the problem's PlantParameters.
 
     Writes row k of ``out`` (columns :data:`COLUMNS`) and returns (soc_next, e_next).
     """
+    c, r_sc, q_as = plant.capacitance_f, plant.esr_ohm, plant.capacity_as
+    e_min, e_max = plant.energy_min_j, plant.energy_upper_j
+    p_bp, eta = plant.converter_power_w, plant.converter_efficiency
     row = out[k]
     row[:] = 0.0
     tol = 1e-9 * (abs(u_req) + abs(p_d) + 1.0)
     # --- supercapacitor and converter: clip the request to what the SC can serve --------------
-    lo, hi = sc_bus_power_limits(e, dt, c, r_sc, e_min, e_max, i_sc_max, p_bp, eta, p_rated)
+    lo, hi = sc_stage_limits(plant, e, dt)
     u = min(max(u_req, lo), hi)
     clipped = abs(u - u_req) > tol
     brake = min(max(brake_req, 0.0), brake_cap)
     # --- battery covers the rest -------------------------------------------------------------
-    voc = np.interp(soc, soc_bp, voc_tab)
-    r = np.interp(soc, soc_bp, r_tab)
-    pb_lo, pb_hi, i_lo, i_hi = battery_power_limits(
-        soc, dt, voc, r, q_as, i_dis_max, i_chg_max, soc_min, soc_max
-    )
+    voc, r, pb_lo, pb_hi, i_lo, i_hi = battery_stage_limits(plant, soc, dt)
     shortfall = 0.0
     p_b = p_d - u + brake
     if p_b < pb_lo:
@@ -257,24 +301,13 @@ def plant_step(
 
 
 @njit(cache=True)
-def run_plan(
-    soc0, e0, u_req, brake_req, p_d, brake_cap, dt,
-    soc_bp, voc_tab, r_tab, q_as, i_dis_max, i_chg_max, soc_min, soc_max,
-    c, r_sc, e_min, e_max, i_sc_max,
-    p_bp, eta, p_rated,
-    out, soc, e,
-):  # fmt: skip
+def run_plan(soc0, e0, u_req, brake_req, p_d, brake_cap, dt, plant, out, soc, e):
     """Simulate an open-loop plan over all stages; fills out (N x NCOL), soc and e (N + 1)."""
     soc[0] = soc0
     e[0] = e0
     for k in range(p_d.size):
-        soc[k + 1], e[k + 1] = plant_step(
-            soc[k], e[k], u_req[k], brake_req[k], p_d[k], brake_cap[k], dt[k],
-            soc_bp, voc_tab, r_tab, q_as, i_dis_max, i_chg_max, soc_min, soc_max,
-            c, r_sc, e_min, e_max, i_sc_max,
-            p_bp, eta, p_rated,
-            out, k,
-        )  # fmt: skip
+        soc[k + 1], e[k + 1] = plant_step(soc[k], e[k], u_req[k], brake_req[k], p_d[k],
+                                          brake_cap[k], dt[k], plant, out, k)  # fmt: skip
 
 
 def objective_j(out, dt, current_weight):

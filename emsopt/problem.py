@@ -8,7 +8,7 @@ import numpy as np
 
 from . import _validate as check
 from .errors import InfeasibleProblemError, InvalidParameterError
-from .physics import terminal_power
+from .physics import PlantParameters, terminal_power
 from .powertrain import Powertrain
 from .route import Route
 from .stages import Stages
@@ -46,6 +46,7 @@ class PowerSplitProblem:
     name: str = "problem"
     route: Route | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
+    _plant: PlantParameters | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         bat = self.powertrain.battery
@@ -101,17 +102,31 @@ class PowerSplitProblem:
         """Whether the final SC energy meets the terminal condition (tolerance rtol E_max)."""
         return bool(e_final >= self.e_sc_terminal_min - rtol * self.supercapacitor.energy_max_j)
 
-    def kernel_args(self):
-        """Arguments of physics.plant_step after the state and the request (the stage arrays
-        come from the caller): battery, SoC window, SC and converter."""
-        bat, sc = self.battery, self.supercapacitor
-        return (
-            *bat.kernel_args(),
-            bat.soc_min,
-            bat.soc_max,
-            *sc.kernel_args(),
-            *self.powertrain.converter.kernel_args(),
-        )
+    @property
+    def plant(self) -> PlantParameters:
+        """The plant's parameters (physics.PlantParameters: battery, its SoC window, SC and its
+        energy window, converter) as one named record, built once: what physics.plant_step
+        and every compiled decision take, read by name."""
+        if self._plant is None:
+            bat, sc = self.battery, self.supercapacitor
+            conv = self.powertrain.converter
+            f64 = np.ascontiguousarray
+            self._plant = PlantParameters(
+                soc_breakpoints=f64(bat.soc_breakpoints, dtype=float),
+                ocv_v=f64(bat.ocv_table_v, dtype=float),
+                resistance_ohm=f64(bat.resistance_table_ohm, dtype=float),
+                capacity_as=float(bat.capacity_as),
+                max_discharge_a=float(bat.max_discharge_current_a),
+                max_charge_a=float(bat.max_charge_current_a),
+                soc_min=float(bat.soc_min), soc_max=float(bat.soc_max),
+                capacitance_f=float(sc.capacitance_f), esr_ohm=float(sc.esr_ohm),
+                energy_min_j=float(sc.energy_min_j), energy_upper_j=float(sc.energy_upper_j),
+                sc_max_current_a=float(sc.max_current_a),
+                converter_power_w=f64(conv.power_breakpoints_w, dtype=float),
+                converter_efficiency=f64(conv.efficiency, dtype=float),
+                converter_rated_w=float(conv.rated_power_w),
+            )  # fmt: skip
+        return self._plant
 
     def max_deliverable_power_w(self) -> float:
         """Upper bound [W] of what battery and SC together can deliver to the bus in any state:

@@ -38,7 +38,7 @@ def simulate(
     out = np.empty((n, NCOL))
     soc = np.empty(n + 1)
     e = np.empty(n + 1)
-    args = problem.kernel_args()
+    plant = problem.plant
     brake_cap = st.brake_cap
     decision_times = None
     if isinstance(decisions, Plan):
@@ -49,7 +49,7 @@ def simulate(
         brake = decisions.P_brake if decisions.P_brake is not None else np.zeros(n)
         run_plan(
             problem.soc_batt_initial, problem.e_sc_initial, decisions.P_cv, brake, st.P_D,
-            brake_cap, st.dt, *args, out, soc, e,
+            brake_cap, st.dt, plant, out, soc, e,
         )  # fmt: skip
         predicted = decisions.predicted_objective_J
         info = dict(decisions.info)
@@ -77,7 +77,7 @@ def simulate(
                     f"stage {k}; expected a finite power in W"
                 )
             soc[k + 1], e[k + 1] = plant_step(
-                soc[k], e[k], u, 0.0, st.P_D[k], brake_cap[k], st.dt[k], *args, out, k
+                soc[k], e[k], u, 0.0, st.P_D[k], brake_cap[k], st.dt[k], plant, out, k
             )
         solve_time_s += float(decision_times.sum())
         predicted = decisions.predicted_objective_J

@@ -209,3 +209,28 @@ def test_result_table_plot_and_comparison(sort2_problem):
     assert len(comp.plot().axes) == 4
     assert list(comp.table.index) == ["battery_only_no_regen", "battery_only"]
     assert "battery_only" in comp.format_table()
+
+
+def test_the_plant_parameters_are_one_named_record_read_by_name():
+    """Issue 14: the plant travelled as a 16-value positional tuple that methods sliced by
+    position. Now one named record, built once per problem, its fields the components' values;
+    plant_step takes it as one argument (10 parameters); no method indexes it by position."""
+    import inspect
+    import re
+    from pathlib import Path
+
+    from emsopt.physics import PlantParameters, plant_step
+
+    prob = emsopt.load_scenario("bus-sort2").problem()
+    plant = prob.plant
+    assert isinstance(plant, PlantParameters) and prob.plant is plant  # built once
+    sc, bat, conv = prob.supercapacitor, prob.battery, prob.powertrain.converter
+    assert plant.capacitance_f == sc.capacitance_f and plant.energy_upper_j == sc.energy_upper_j
+    assert plant.max_charge_a == bat.max_charge_current_a and plant.soc_max == bat.soc_max
+    np.testing.assert_array_equal(plant.converter_efficiency, conv.efficiency)
+    assert len(inspect.signature(plant_step.py_func).parameters) <= 10
+    pkg = Path(emsopt.__file__).parent
+    for path in pkg.rglob("*.py"):
+        text = path.read_text()
+        assert not re.search(r"\bplant\[\s*\d", text), path  # plant[8], plant[8:12]
+        assert "kernel_args()[" not in text and "*plant," not in text, path

@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import InvalidParameterError
-from ..physics import battery_power_limits, sc_bus_power_limits, sc_bus_request
+from ..physics import battery_power_limits, battery_stage_limits, sc_bus_request, sc_stage_limits
 from ..policy import PlantState, Policy
 
 
@@ -26,17 +26,12 @@ def internal_power_request(p_int, p_d, soc, e, dt, plant):
     """The bus-side converter request [W] for SC internal power p_int [W] at SC energy e, moved
     into what this stage allows: first into [P_D - P_B,max, P_D - P_B,min] (the battery's
     interval at SoC ``soc``), then into the SC's interval [lo, hi] (which wins where they
-    clash). ``plant`` is ``PowerSplitProblem.kernel_args()``."""
-    soc_bp, voc_tab, r_tab, q_as, i_dis_max, i_chg_max, soc_min, soc_max = plant[:8]
-    c, r_sc, e_min, e_max, i_sc_max, p_bp, eta, p_rated = plant[8:]
-    u = sc_bus_request(p_int, e, c, r_sc, p_bp, eta)
-    voc = np.interp(soc, soc_bp, voc_tab)
-    r = np.interp(soc, soc_bp, r_tab)
-    pb_lo, pb_hi, _, _ = battery_power_limits(
-        soc, dt, voc, r, q_as, i_dis_max, i_chg_max, soc_min, soc_max
-    )
+    clash). ``plant`` is ``PowerSplitProblem.plant`` (physics.PlantParameters)."""
+    u = sc_bus_request(p_int, e, plant.capacitance_f, plant.esr_ohm, plant.converter_power_w,
+                       plant.converter_efficiency)  # fmt: skip
+    _, _, pb_lo, pb_hi, _, _ = battery_stage_limits(plant, soc, dt)
     u = min(max(u, p_d - pb_hi), p_d - pb_lo)
-    lo, hi = sc_bus_power_limits(e, dt, c, r_sc, e_min, e_max, i_sc_max, p_bp, eta, p_rated)
+    lo, hi = sc_stage_limits(plant, e, dt)
     return min(max(u, lo), hi)
 
 

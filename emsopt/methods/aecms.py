@@ -27,10 +27,10 @@ from .._validate import integer, positive
 from ..errors import InvalidParameterError
 from ..physics import (
     _source_current,
-    battery_power_limits,
-    sc_bus_power_limits,
+    battery_stage_limits,
     sc_bus_request,
     sc_internal_power,
+    sc_stage_limits,
 )
 from . import register
 from ._heuristic import KernelPolicy, sc_target_energy, trip_end
@@ -83,13 +83,8 @@ def feasible_interval(p_d, brake_cap, soc, e, dt, plant):
     discharge limit (u >= P_D - P_B,max) and the brakes' capacity (u <= P_D - P_B,min +
     brake cap); (a, b, voc, R, P_B,min). If the battery and the SC cannot serve the demand
     together, a = b = the SC's most."""
-    soc_bp, voc_tab, r_tab, q_as, i_dis, i_chg, soc_min, soc_max = plant[:8]
-    c, r_sc, e_min, e_max, i_sc_max, p_bp, eta, p_rated = plant[8:]
-    voc = np.interp(soc, soc_bp, voc_tab)
-    rb = np.interp(soc, soc_bp, r_tab)
-    pb_lo, pb_hi, _, _ = battery_power_limits(soc, dt, voc, rb, q_as, i_dis, i_chg, soc_min,
-                                              soc_max)  # fmt: skip
-    lo, hi = sc_bus_power_limits(e, dt, c, r_sc, e_min, e_max, i_sc_max, p_bp, eta, p_rated)
+    voc, rb, pb_lo, pb_hi, _, _ = battery_stage_limits(plant, soc, dt)
+    lo, hi = sc_stage_limits(plant, e, dt)
     a = max(lo, p_d - pb_hi)
     b = min(hi, p_d - pb_lo + brake_cap)
     if a > b:  # not servable: the SC's nearest end (the plant reports the shortfall)
@@ -147,7 +142,8 @@ def minimise_hamiltonian(a, b, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r
 @njit(cache=True)
 def _decide(k, soc, e, p_d, cap, dt, e_target, e_span, lam0, kp, ki, acc, trip_start, e_term,
             t_rem, c_i, plant):  # fmt: skip
-    c, r_sc, p_bp, eta = plant[8], plant[9], plant[13], plant[14]
+    c, r_sc = plant.capacitance_f, plant.esr_ohm
+    p_bp, eta = plant.converter_power_w, plant.converter_efficiency
     err = (e_target - e) / e_span
     acc[0] += err * dt[k] / 1000.0
     lam = lam0 + kp * err + ki * acc[0]
@@ -176,7 +172,7 @@ class AECMSPolicy(KernelPolicy):
         self._args = (
             st.P_D, st.brake_cap, st.dt, self.e_target, sc.energy_upper_j - sc.energy_min_j,
             self.lambda0, self.kp, self.ki, self._acc, trip_start, e_term, t_rem,
-            problem.current_weight, problem.kernel_args(),
+            problem.current_weight, problem.plant,
         )  # fmt: skip
         self.info = {"lambda0": self.lambda0, "kp": self.kp, "ki": self.ki}
         self.warm_up(problem)

@@ -1052,7 +1052,7 @@ class EnergyTrackingPolicy(KernelPolicy):
     def reset(self, problem) -> None:
         st = problem.stages
         self._kernel = _track
-        self._args = (self.e_plan, st.P_D, st.dt, problem.kernel_args())
+        self._args = (self.e_plan, st.P_D, st.dt, problem.plant)
         self.warm_up(problem)
 
 

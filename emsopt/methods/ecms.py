@@ -37,8 +37,9 @@ ARCS = ("reset", "none")
 
 @njit(cache=True)
 def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profile):
-    c, r_sc, e_min, e_max = plant[8:12]
-    p_bp, eta = plant[13], plant[14]
+    c, r_sc = plant.capacitance_f, plant.esr_ohm
+    e_min, e_max = plant.energy_min_j, plant.energy_upper_j
+    p_bp, eta = plant.converter_power_w, plant.converter_efficiency
     a, b, voc, rb, pb_lo = feasible_interval(p_d[k], cap[k], soc, e, dt[k], plant)
     s = s_state[0] * profile[k]  # the stage's factor: the costate times the profile's shape
     u = minimise_hamiltonian(a, b, s, p_d[k], cap[k], e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
@@ -62,7 +63,7 @@ def shot(s0, dynamic, reset, soc0, e0, p_d, cap, dt, c_i, plant, profile, out):
     short = 0.0
     for k in range(p_d.size):
         u = _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profile)
-        soc, e = plant_step(soc, e, u, 0.0, p_d[k], cap[k], dt[k], *plant, out, k)
+        soc, e = plant_step(soc, e, u, 0.0, p_d[k], cap[k], dt[k], plant, out, k)
         short += out[k, SHORTFALL]
     return e, short
 
@@ -85,7 +86,7 @@ class ECMSPolicy(KernelPolicy):
                 f"ecms: the factor profile has {profile.size} values for {st.n} stages"
             )
         self._args = (st.P_D, st.brake_cap, st.dt, self._s, self.dynamic, self.reset_on_arcs,
-                      problem.current_weight, problem.kernel_args(), profile)  # fmt: skip
+                      problem.current_weight, problem.plant, profile)  # fmt: skip
         self.warm_up(problem)
         self._s[0] = self.s0  # the warm-up call must not move the costate
 
@@ -169,7 +170,7 @@ def _shoot(problem, dynamic, reset, guess, profile, shots, tolerance, search_sho
     figures; raises SolverError where no factor meets the condition."""
     tried = []
     st = problem.stages
-    plant = problem.kernel_args()
+    plant = problem.plant
     out = np.empty((st.n, NCOL))
     tol = 1e-6 * problem.supercapacitor.energy_max_j
 

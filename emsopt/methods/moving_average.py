@@ -103,7 +103,8 @@ def sc_correction(k, e, p_sc, dt, n_r, e_target, discharge_ahead, c, r_sc, e_min
 
 @njit(cache=True)
 def _decide(k, soc, e, p_sc, p_d, dt, n_r, e_target, discharge_ahead, plant):
-    c, r_sc, e_min, e_max = plant[8], plant[9], plant[10], plant[11]
+    c, r_sc = plant.capacitance_f, plant.esr_ohm
+    e_min, e_max = plant.energy_min_j, plant.energy_upper_j
     corr = sc_correction(k, e, p_sc, dt, n_r, e_target, discharge_ahead, c, r_sc, e_min, e_max)
     p_int = sc_internal_from_terminal(p_sc[k], e, c, r_sc) - corr
     return internal_power_request(p_int, p_d[k], soc, e, dt[k], plant)
@@ -133,7 +134,7 @@ class MovingAveragePolicy(KernelPolicy):
         self._kernel = _decide
         self._args = (
             p_sc, st.P_D, st.dt, self.recharge_horizon, self.e_target,
-            self.discharge_ahead, problem.kernel_args(),
+            self.discharge_ahead, problem.plant,
         )  # fmt: skip
         self.info = {
             "battery_horizon": self.battery_horizon,

@@ -159,7 +159,7 @@ class MPCPolicy(Policy):
         self.solver = VARIANTS[self.variant]
         self.step_s, self.solver_s, self.cvxpy_s, self.relaxed = [], [], [], 0
         self.inaccurate = []  # stages whose program the solver solved to reduced accuracy
-        self.plant = problem.kernel_args()
+        self.plant = problem.plant
         self.info = {"horizon": p, "program_stages": self.m, "variant": self.variant,
                      "solver": self.solver, "prediction": self.prediction}  # fmt: skip
 

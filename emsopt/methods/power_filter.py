@@ -54,7 +54,7 @@ def zero_phase(p_d, dt, tau_s: float) -> np.ndarray:
 
 @njit(cache=True)
 def _decide(k, soc, e, p_sc, p_d, dt, e_ref, t_rem, trip_start, e_term, soc_tau, plant):
-    c, r_sc = plant[8], plant[9]
+    c, r_sc = plant.capacitance_f, plant.esr_ohm
     p_int = sc_internal_from_terminal(p_sc[k], e, c, r_sc) - (e_ref[k] - e) / soc_tau
     if k >= trip_start:  # at most the rate that reaches the terminal energy at the trip's end
         p_int = min(p_int, (e - e_term) / t_rem[k])
@@ -91,7 +91,7 @@ class PowerFilterPolicy(KernelPolicy):
         self._kernel = _decide
         self._args = (
             p_sc, st.P_D, st.dt, self.e_ref_j, t_rem, trip_start, e_term, self.soc_tau_s,
-            problem.kernel_args(),
+            problem.plant,
         )  # fmt: skip
         self.info = {"tau_s": self.tau_s, "soc_tau_s": self.soc_tau_s}
         self.warm_up(problem)
