@@ -1,6 +1,6 @@
 """emsopt: energy management of electric vehicles with a battery and a supercapacitor bank.
 
-One route model, one plant, one comparison harness; see DESIGN.md in the repository.
+One route model, one plant, one comparison harness; see docs/architecture.md.
 """
 
 from . import family

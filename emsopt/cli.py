@@ -1,4 +1,4 @@
-"""Command line: ``emsopt scenarios | methods | solve | compare`` (DESIGN section 6).
+"""Command line: ``emsopt scenarios | methods | solve | compare`` (architecture.md section 6).
 
 A user's mistake prints one line ``emsopt: error: ...`` and exits with status 2; a result that
 is not feasible makes ``solve`` exit with status 1.

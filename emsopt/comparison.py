@@ -97,7 +97,7 @@ class Comparison:
 
     @property
     def table(self):
-        """One row per method: DESIGN section 7 metrics plus what the method knows."""
+        """One row per method: architecture.md section 7 metrics plus what the method knows."""
         import pandas as pd
 
         rows = []
@@ -117,7 +117,7 @@ class Comparison:
         return max(own + refs) if own or refs else None
 
     def to_json(self, path=None) -> str:
-        """A list of objects, one per method, with the DESIGN section 7 names (and extras)."""
+        """A list of objects, one per method, with the architecture.md section 7 names (and extras)."""
         text = json.dumps([r.to_dict() for r in self.results], indent=2, allow_nan=False)
         if path is not None:
             with open(path, "w") as fh:

@@ -1,4 +1,4 @@
-"""The one exception family of emsopt (DESIGN section 8).
+"""The one exception family of emsopt (architecture.md section 8).
 
 Every message names the field, the offending index or value, and what would be valid.
 """

@@ -2,7 +2,7 @@
 
 Every claim about a method (the bound holds, dp is exact on its grid and never falsely
 infeasible, the gaps of nlp and ecms) is checked on this family, not only on the four bundled
-scenarios (DESIGN section 5). ``random_problem(seed, kind)`` is deterministic in (seed, kind)
+scenarios (architecture.md section 5). ``random_problem(seed, kind)`` is deterministic in (seed, kind)
 and in emsopt's version of this module (``FAMILY_VERSION``, part of every family cell's id).
 
 What is drawn (``draws(seed, kind)`` returns the values; all from one numpy PCG64 stream):

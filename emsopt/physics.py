@@ -1,4 +1,4 @@
-"""The stage physics of the plant (DESIGN section 4), in ONE place.
+"""The stage physics of the plant (architecture.md section 4), in ONE place.
 
 Everything that turns powers into currents, losses and state changes lives here: the simulator,
 and later DP and the NLP, call these functions; nothing else writes these formulas again.
@@ -10,7 +10,7 @@ Conventions: SI units; power > 0 delivers to the DC bus (discharge), < 0 absorbs
   I = 2 P / (V + sqrt(V^2 - 4 R P)); internal (chemical) power V I.
 * Converter: P_sc = P_cv / eta(|P_cv|) when discharging, P_sc = P_cv * eta(|P_cv|) when charging,
   eta piecewise linear over |P_cv|; the inverse (P_sc -> P_cv) is solved exactly per segment.
-* :func:`plant_step` is one stage of the plant with the saturation rules of DESIGN section 4.
+* :func:`plant_step` is one stage of the plant with the saturation rules of architecture.md section 4.
 
 The scalar kernels are compiled with numba (``cache=True``), so that a plan of 10^5 stages is
 simulated in well under a second and DP can evaluate 10^8 transitions per second.
@@ -312,7 +312,7 @@ def run_plan(soc0, e0, u_req, brake_req, p_d, brake_cap, dt, plant, out, soc, e)
 
 def objective_j(out, dt, current_weight):
     """The problem's objective [J] of plant rows ``out`` (plant_step's columns) over stages of
-    duration dt [s]: sum (P_chem + c_I I_B^2) dt (DESIGN section 4)."""
+    duration dt [s]: sum (P_chem + c_I I_B^2) dt (architecture.md section 4)."""
     return float(np.dot(out[:, COL["P_chem"]] + current_weight * out[:, COL["I_B"]] ** 2, dt))
 
 

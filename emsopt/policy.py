@@ -1,4 +1,4 @@
-"""What a method returns: a Plan (open loop) or a Policy (closed loop) (DESIGN section 6)."""
+"""What a method returns: a Plan (open loop) or a Policy (closed loop) (architecture.md section 6)."""
 
 from __future__ import annotations
 
@@ -20,12 +20,15 @@ class Plan:
         predicted_objective_J: the method's own estimate of the objective, reported beside the
             simulated one, never instead of it.
         info: anything else the method wants to report (iterations, slack, ...).
+        lower_bound_J: a relaxation's certified lower bound [J] on the objective of every
+            feasible policy of the problem (None for every other method).
     """
 
     P_cv: np.ndarray
     P_brake: np.ndarray | None = None
     predicted_objective_J: float | None = None
     info: dict = field(default_factory=dict)
+    lower_bound_J: float | None = None
 
     def __post_init__(self):
         self.P_cv = _finite("Plan.P_cv", self.P_cv)
@@ -53,9 +56,11 @@ class PlantState:
 
 class Policy:
     """Closed-loop controller: ``reset(problem)`` once, then ``decide(k, state) -> P_cv`` [W]
-    at every stage. Subclasses may set ``predicted_objective_J`` and ``info``."""
+    at every stage. Subclasses may set ``predicted_objective_J`` (their own estimate),
+    ``lower_bound_J`` (a relaxation's certified bound) and ``info``."""
 
     predicted_objective_J: float | None = None
+    lower_bound_J: float | None = None
 
     def __init__(self):
         self.info: dict = {}

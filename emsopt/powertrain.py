@@ -3,7 +3,7 @@
 P_wheel -> gearbox (gear per stage for best motor efficiency, within torque and speed limits)
 -> motor/inverter map eta_m(T, omega) (divide when motoring, multiply when generating;
 regeneration capped by the generating envelope and the regeneration fraction) -> plus the
-auxiliary load = P_D at the DC bus (DESIGN section 3). Braking the motor cannot take goes to the
+auxiliary load = P_D at the DC bus (architecture.md section 3). Braking the motor cannot take goes to the
 friction brakes at the wheel and is counted. Traction beyond the motor's peak is an error
 (VehicleLimitError) unless ``cap_demand``: then the demand is capped and the cut is reported.
 """

@@ -16,12 +16,64 @@ from .stages import Stages
 TERMINAL_SC = ("sustain", "full", "free")
 
 
+class ProblemCache:
+    """What a problem carries between calls (architecture.md section 7): the results of
+    computations that are functions of the problem alone, each computed on first use by
+    whichever caller needs it and then shared, so that a method's result never depends on
+    what ran before on the same problem object. Only the kinds declared here may be stored
+    (a key is a kind or a tuple starting with one); a dict otherwise (``in``, ``[]``, ``get``,
+    ``setdefault``)."""
+
+    KINDS = {
+        "reference_soc_delta": "the SoC drop of battery_only_no_regen, the reference of "
+                               "improvement_pct (None where that run is not feasible)",
+        "convex_relaxation_plan": "(solver): the relaxation alone's plan run in the plant, a "
+                                  "Result (convex.relaxation_plan)",
+        "convex_lower_bound": "(solver, joint): the certified lower bound [J]",
+        "convex_bound_status": "(solver, joint): the solver status of the bound's program",
+        "convex_sc_dual": "the relaxation alone's mean |multiplier| of the SC energy balance "
+                          "(ecms's first guess)",
+        "convex_sc_dual_stages": "the same multipliers per stage (ecms's costate shape)",
+        "soc_band": "(J_ub, passes): the battery SoC band of the trajectories no worse than "
+                    "J_ub",
+        "joint_envelope": "(samples, eps, J_ub, coordinate): the envelope's lines",
+    }  # fmt: skip
+
+    def __init__(self):
+        self._d: dict = {}
+
+    @classmethod
+    def _check(cls, key):
+        kind = key[0] if isinstance(key, tuple) else key
+        if kind not in cls.KINDS:
+            raise KeyError(f"ProblemCache: {kind!r} is not a declared kind ({', '.join(cls.KINDS)})")
+        return key
+
+    def __contains__(self, key) -> bool:
+        return key in self._d
+
+    def __getitem__(self, key):
+        return self._d[key]
+
+    def __setitem__(self, key, value) -> None:
+        self._d[self._check(key)] = value
+
+    def get(self, key, default=None):
+        return self._d.get(key, default)
+
+    def setdefault(self, key, value):
+        return self._d.setdefault(self._check(key), value)
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+
 @dataclass
 class PowerSplitProblem:
-    """The energy-management problem every method solves (DESIGN sections 4 and 6).
+    """The energy-management problem every method solves (architecture.md sections 4 and 6).
 
     Minimise  sum_k P_chem,k dt_k + c_I sum_k I_B,k^2 dt_k  over the converter power P_cv,k,
-    subject to the plant of DESIGN section 4, the SoC windows and the terminal SC condition.
+    subject to the plant of architecture.md section 4, the SoC windows and the terminal SC condition.
 
     Args:
         stages, powertrain: what is driven and with what.
@@ -45,7 +97,8 @@ class PowerSplitProblem:
     current_weight: float = 0.0
     name: str = "problem"
     route: Route | None = None
-    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+    cache: ProblemCache = field(default_factory=lambda: ProblemCache(), init=False, repr=False,
+                                compare=False)  # fmt: skip
     _plant: PlantParameters | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):

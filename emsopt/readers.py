@@ -1,4 +1,4 @@
-"""Route readers: bundled drive cycles, CSV files and GPX tracks (DESIGN section 3).
+"""Route readers: bundled drive cycles, CSV files and GPX tracks (architecture.md section 3).
 
 * Drive cycle (time, speed, grade or elevation): distance by the trapezoid rule (exact for
   constant acceleration between samples); a run of zero-speed samples becomes one stop with its

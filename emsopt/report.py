@@ -2,7 +2,7 @@
 script or style from the network), readable offline and in CI artefacts.
 
 Sections: the scenario (vehicle and stores, the route with its elevation profile and, for a GPX
-route, its track drawn from latitude and longitude), the table (DESIGN section 7 metrics, what
+route, its track drawn from latitude and longitude), the table (architecture.md section 7 metrics, what
 each method knows, its gap to the certified bound), then the comparison figures
 (:mod:`emsopt.figures`). A few lines of inline script count the figures the browser decoded
 and write the count into ``<body data-figures-rendered>``; the tests read it from headless

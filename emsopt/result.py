@@ -9,7 +9,7 @@ import numpy as np
 
 from .physics import COL, objective_j
 
-# DESIGN section 7: the JSON fields of every result, in this order.
+# architecture.md section 7: the JSON fields of every result, in this order.
 METRIC_FIELDS = (
     "method", "status", "objective_J", "battery_chemical_energy_J", "soc_batt_initial",
     "soc_batt_final", "soc_batt_delta", "soc_sc_initial", "soc_sc_final", "c_rate_mean",
@@ -33,8 +33,8 @@ class Result:
 
     Attributes: ``problem``, ``method``, ``options``, ``status`` ("ok", "infeasible": a demand
     the battery could not cover, "terminal_violated": the SC misses its terminal condition),
-    ``feasible``, ``violations`` (stage indices with a shortfall), ``metrics`` (dict, DESIGN
-    section 7 plus extras), per-stage arrays through :meth:`to_pandas`.
+    ``feasible``, ``violations`` (stage indices with a shortfall), ``metrics`` (dict,
+    architecture.md section 7 plus extras), per-stage arrays through :meth:`to_pandas`.
     """
 
     problem: object
@@ -171,7 +171,7 @@ class Result:
         return m
 
     def to_dict(self) -> dict:
-        """Metrics as a JSON-ready dict (DESIGN section 7 fields first, then extras)."""
+        """Metrics as a JSON-ready dict (architecture.md section 7 fields first, then extras)."""
         d = {k: self.metrics[k] for k in METRIC_FIELDS}
         d.update({k: v for k, v in self.metrics.items() if k not in d})
         return d

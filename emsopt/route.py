@@ -1,4 +1,4 @@
-"""Route: where the vehicle goes and how fast (DESIGN section 3).
+"""Route: where the vehicle goes and how fast (architecture.md section 3).
 
 A route is a list of knots along the road: distance travelled s [m] (strictly increasing),
 speed v [m/s] and elevation z [m], plus stops (a position and a dwell time). Between two knots

@@ -1,4 +1,4 @@
-"""simulate(): the ONE plant every method is judged by (DESIGN sections 1 and 4)."""
+"""simulate(): the ONE plant every method is judged by (architecture.md sections 1 and 4)."""
 
 from __future__ import annotations
 
@@ -24,8 +24,8 @@ def simulate(
 ) -> Result:
     """Run the plant over all stages with a Plan (open loop) or a Policy (closed loop).
 
-    The saturation rules of DESIGN section 4 are applied to every request; the result carries
-    the trajectories, the metrics of DESIGN section 7, the energy ledger and, where the battery
+    The saturation rules of architecture.md section 4 are applied to every request; the result carries
+    the trajectories, the metrics of architecture.md section 7, the energy ledger and, where the battery
     could not cover a demand, the first violating stage and its shortfall.
 
     Args:

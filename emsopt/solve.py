@@ -17,13 +17,13 @@ def reference_soc_delta(problem: PowerSplitProblem) -> float | None:
     None where the reference itself is not feasible on the problem (its battery cannot cover
     the demand alone, or it misses the SC's terminal condition): an improvement over a run
     that is not a valid trajectory means nothing, so improvement_pct is left empty."""
-    if "reference_soc_delta" not in problem._cache:
+    if "reference_soc_delta" not in problem.cache:
         spec = get_method(REFERENCE_METHOD)
         res = simulate(problem, spec.build(problem), method=REFERENCE_METHOD)
-        problem._cache["reference_soc_delta"] = (
+        problem.cache["reference_soc_delta"] = (
             res.metrics["soc_batt_delta"] if res.feasible else None
         )
-    return problem._cache["reference_soc_delta"]
+    return problem.cache["reference_soc_delta"]
 
 
 def solve(problem: PowerSplitProblem, method: str, **options) -> Result:
@@ -42,7 +42,6 @@ def solve(problem: PowerSplitProblem, method: str, **options) -> Result:
         problem, decisions, method=method, options=opts, solve_time_s=t_build,
         reference_soc_delta=reference_soc_delta(problem),
     )  # fmt: skip
-    lb = getattr(decisions, "lower_bound_J", None)
-    if lb is not None:
-        result.set_lower_bound(lb)
+    if decisions.lower_bound_J is not None:  # a relaxation's certified bound (Plan / Policy)
+        result.set_lower_bound(decisions.lower_bound_J)
     return result

@@ -1,4 +1,4 @@
-"""Stages: what every method sees (DESIGN section 3).
+"""Stages: what every method sees (architecture.md section 3).
 
 Two discretisations of one route:
 

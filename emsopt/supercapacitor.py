@@ -14,7 +14,7 @@ class Supercapacitor:
     """A bank of identical cells, cells_series x cells_parallel.
 
     Bank capacitance C = n_p C_cell / n_s, ESR R = n_s R_cell / n_p, rated voltage n_s V_cell.
-    The SoC is energy-based, SoC_sc = E / E_max with E_max = C V_rated^2 / 2 (DESIGN section 4);
+    The SoC is energy-based, SoC_sc = E / E_max with E_max = C V_rated^2 / 2 (architecture.md section 4);
     the window soc_min..soc_max is the energy window, i.e. a voltage window
     V_rated sqrt(soc_min) .. V_rated sqrt(soc_max).
 

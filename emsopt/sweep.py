@@ -5,7 +5,7 @@ A cell is (scenario, method, parameter values). Parameters are scenario keys (as
 them: ``soc_batt_initial``, ``sc_cells_parallel``, ``current_weight``, ...), which apply to every
 cell, or ``METHOD.OPTION`` (``mpc.horizon``, ``dp.grid_points``), which apply to that method's
 cells only (the other methods run once per value of the rest). Every row carries the cell's
-key (``cell_id``), its parameter values, the DESIGN section 7 metrics with the gap to the
+key (``cell_id``), its parameter values, the architecture.md section 7 metrics with the gap to the
 certified bound of the cell's problem, and ``error`` (empty, or the exception that stopped the
 cell: a failed cell is recorded and the sweep goes on).
 

@@ -1,4 +1,4 @@
-"""The vehicle body: longitudinal road load (seed eqs. 2.3 to 2.7 and 2.11; DESIGN section 3)."""
+"""The vehicle body: longitudinal road load (seed eqs. 2.3 to 2.7 and 2.11; architecture.md section 3)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ GRAVITY_M_S2 = 9.80665  # standard gravity (the seed rounds to 9.8)
 class Vehicle:
     """Mass, aerodynamics, rolling resistance, rotating inertia and tyre.
 
-    Road load at the wheel (DESIGN section 3; rolling resistance only while moving):
+    Road load at the wheel (architecture.md section 3; rolling resistance only while moving):
     F = rho/2 A_f C_d v^2 + M g (mu_r cos theta + sin theta) + M (1 + delta) v dv/ds,
     P_wheel = F v.
     """

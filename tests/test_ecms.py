@@ -102,8 +102,9 @@ def test_compiled_hamiltonian_and_costate_derivative_match_casadi(bus, soc, frac
     if "H" not in _cache:
         _cache["H"] = hamiltonian_function(bus)
     fn = _cache["H"]
-    plant = bus.kernel_args()
-    c, r_sc, p_bp, eta = plant[8], plant[9], plant[13], plant[14]
+    plant = bus.plant
+    c, r_sc = plant.capacitance_f, plant.esr_ohm
+    p_bp, eta = plant.converter_power_w, plant.converter_efficiency
     e = frac * bus.supercapacitor.energy_max_j
     cap = 0.5 * max(-p_d, 0.0)
     a, b, voc, rb, pb_lo = feasible_interval(p_d, cap, soc, e, dt, plant)

@@ -1,4 +1,4 @@
-"""The method registry (DESIGN section 6).
+"""The method registry (architecture.md section 6).
 
 A method is a function ``build(problem, **options) -> Plan | Policy`` registered under a short
 name with what it knows ("causal", "lookahead" or "route"), a one-line description and its

@@ -1,5 +1,5 @@
 """``convex``: the full-horizon convex relaxation of the plant, its certified lower bound and
-its plan (DESIGN section 5; the mathematics and why the bound holds: ``formulations/convex.md``).
+its plan (architecture.md section 5; the mathematics and why the bound holds: ``formulations/convex.md``).
 
 Variables per stage (scaled to 100 kW and 1 MJ so that long routes stay well conditioned): SC
 internal, terminal and bus-side (converter) power, friction brake power, battery chemical
@@ -388,9 +388,9 @@ def soc_band(problem, upper_bound_J: float = np.inf, passes: int = 3):
     outward to a fine grid. None of this is an approximation: every plant trajectory with
     J <= upper_bound_J lies inside the band. Full window where Voc does not rise with SoC."""
     key = ("soc_band", float(upper_bound_J), int(passes))
-    if key not in problem._cache:
-        problem._cache[key] = _soc_band(problem, upper_bound_J, passes)
-    return problem._cache[key]
+    if key not in problem.cache:
+        problem.cache[key] = _soc_band(problem, upper_bound_J, passes)
+    return problem.cache[key]
 
 
 def _soc_band(problem, upper_bound_J, passes):
@@ -633,8 +633,8 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
     if coordinate not in ("sc", "internal"):
         raise ValueError(f"joint_envelope: coordinate must be 'sc' or 'internal', not {coordinate!r}")
     key = ("joint_envelope", samples, eps_w, float(upper_bound_J), coordinate)
-    if key in problem._cache:
-        return problem._cache[key]
+    if key in problem.cache:
+        return problem.cache[key]
     bat, st = problem.battery, problem.stages
     conv = problem.powertrain.converter
     p_bp, eta, rated = conv.kernel_args()
@@ -705,7 +705,7 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
         rows[k:k1] = s_
         k = k1
     out = (rows[:k], out_a[:k], out_b[:k])
-    problem._cache[key] = out
+    problem.cache[key] = out
     return out
 
 
@@ -933,7 +933,7 @@ def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
     on the SoC band of the trajectories no worse than the plain relaxation's simulated plan
     (tighter, slower: joint_envelope, soc_band, plan_upper_bound)."""
     key = ("convex_lower_bound", solver, bool(joint))
-    if key not in problem._cache:
+    if key not in problem.cache:
         j_ub = plan_upper_bound(problem, solver) if joint else np.inf
         relax = Relaxation(problem, problem.n, joint=joint, upper_bound_J=j_ub)
         try:
@@ -944,22 +944,22 @@ def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
             # the relaxation alone solved in the first pass: a weaker bound, still certified
             warnings.warn(f"convex: the program with the joint envelope failed ({exc}); the "
                           "bound is the relaxation's alone", RuntimeWarning, stacklevel=2)  # fmt: skip
-            problem._cache[key] = lower_bound(problem, solver, joint=False)
-            problem._cache[("convex_bound_status", solver, True)] = (
+            problem.cache[key] = lower_bound(problem, solver, joint=False)
+            problem.cache[("convex_bound_status", solver, True)] = (
                 "fallback (the relaxation alone): "
-                + problem._cache[("convex_bound_status", solver, False)])  # fmt: skip
-            return problem._cache[key]
-        problem._cache[key] = _bound(relax)
-        problem._cache[("convex_bound_status", solver, bool(joint))] = relax.cp_problem.status
+                + problem.cache[("convex_bound_status", solver, False)])  # fmt: skip
+            return problem.cache[key]
+        problem.cache[key] = _bound(relax)
+        problem.cache[("convex_bound_status", solver, bool(joint))] = relax.cp_problem.status
         _remember_dual(problem, relax)
-    return problem._cache[key]
+    return problem.cache[key]
 
 
 def bound_status(problem, solver: str = "CLARABEL", joint: bool = True) -> str | None:
     """The solver's status of the program whose optimum gave ``lower_bound`` ("optimal",
     "optimal_inaccurate", or "fallback ..." where the joint program failed); None before the
     bound was computed for this problem."""
-    return problem._cache.get(("convex_bound_status", solver, bool(joint)))
+    return problem.cache.get(("convex_bound_status", solver, bool(joint)))
 
 
 def plan_upper_bound(problem, solver: str = "CLARABEL") -> float:
@@ -976,16 +976,16 @@ def relaxation_plan(problem, solver: str = "CLARABEL"):
     also caches that relaxation's bound and dual. Raises InfeasibleProblemError where the
     relaxation proves the problem infeasible."""
     key = ("convex_relaxation_plan", solver)
-    if key not in problem._cache:
+    if key not in problem.cache:
         from ..simulate import simulate
 
         relax = Relaxation(problem, problem.n, joint=False)
         relax.solve(solver)
-        problem._cache.setdefault(("convex_lower_bound", solver, False), _bound(relax))
-        problem._cache.setdefault(("convex_bound_status", solver, False), relax.cp_problem.status)
+        problem.cache.setdefault(("convex_lower_bound", solver, False), _bound(relax))
+        problem.cache.setdefault(("convex_bound_status", solver, False), relax.cp_problem.status)
         _remember_dual(problem, relax)
-        problem._cache[key] = simulate(problem, _tracking_plan(problem, relax), method="convex")
-    return problem._cache[key]
+        problem.cache[key] = simulate(problem, _tracking_plan(problem, relax), method="convex")
+    return problem.cache[key]
 
 
 def _tracking_plan(problem, relax):
@@ -999,18 +999,18 @@ def _remember_dual(problem, relax) -> None:
     (the same value whichever call solved it first; ecms's first guess, sc_dual)."""
     dual = relax.balance.dual_value
     if not relax.joint and dual is not None and np.all(np.isfinite(dual)):
-        problem._cache["convex_sc_dual"] = float(np.mean(np.abs(dual)))
-        problem._cache["convex_sc_dual_stages"] = np.abs(np.asarray(dual, dtype=float))
+        problem.cache["convex_sc_dual"] = float(np.mean(np.abs(dual)))
+        problem.cache["convex_sc_dual_stages"] = np.abs(np.asarray(dual, dtype=float))
 
 
 def sc_dual(problem, solver: str = "CLARABEL") -> float | None:
     """The relaxation alone's mean |multiplier| of the SC energy balance (J/J), solved here
     if no call has solved it for this problem yet (None where the solver gives no finite
     dual). A function of the problem only: a caller's result never depends on call order."""
-    if "convex_sc_dual" not in problem._cache:
+    if "convex_sc_dual" not in problem.cache:
         relaxation_plan(problem, solver)  # solves the relaxation alone once and keeps its dual
-        problem._cache.setdefault("convex_sc_dual", None)
-    return problem._cache["convex_sc_dual"]
+        problem.cache.setdefault("convex_sc_dual", None)
+    return problem.cache["convex_sc_dual"]
 
 
 def sc_dual_profile(problem, solver: str = "CLARABEL") -> np.ndarray | None:
@@ -1019,7 +1019,7 @@ def sc_dual_profile(problem, solver: str = "CLARABEL") -> np.ndarray | None:
     SC's window or the terminal condition binds (ecms's costate="relaxation"). None where
     the solver gives no finite dual or a degenerate one (all zero). Same caching as sc_dual."""
     mean = sc_dual(problem, solver)
-    dual = problem._cache.get("convex_sc_dual_stages")
+    dual = problem.cache.get("convex_sc_dual_stages")
     if mean is None or dual is None or not mean > 0:
         return None
     # a stage whose multiplier is (numerically) zero keeps a small positive factor, so that the
@@ -1076,8 +1076,8 @@ def build(problem, *, solver, joint_envelope):
     t_build = time.perf_counter() - t0 - t_ub
     status, t_solve = relax.solve(solver)
     bound = _bound(relax)
-    problem._cache[("convex_lower_bound", solver, bool(joint_envelope))] = bound
-    problem._cache[("convex_bound_status", solver, bool(joint_envelope))] = status
+    problem.cache[("convex_lower_bound", solver, bool(joint_envelope))] = bound
+    problem.cache[("convex_bound_status", solver, bool(joint_envelope))] = status
     _remember_dual(problem, relax)
     plan = _tracking_plan(problem, relax)
     plan.predicted_objective_J = bound

@@ -1,4 +1,4 @@
-"""``dp``: dynamic programming over the SC energy, exact on its grid (DESIGN section 4; the
+"""``dp``: dynamic programming over the SC energy, exact on its grid (architecture.md section 4; the
 mathematics, the battery iteration and the options: ``formulations/dp.md``).
 
 The state is the SC energy on a uniform grid E_0..E_{G-1} over the problem's SC window. A

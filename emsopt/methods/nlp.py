@@ -3,7 +3,7 @@
 
 Decision variables per stage k: SC energy E_{k+1} and battery SoC s_{k+1} (states), SC current
 I_sc,k, battery current I_B,k, converter bus-side power P_cv,k and friction brake power
-P_brake,k. Equality constraints per stage are the plant of DESIGN section 4 written with the
+P_brake,k. Equality constraints per stage are the plant of architecture.md section 4 written with the
 currents as variables (so the square roots of the plant's current formulas become quadratic
 equalities and the root's branch an inequality):
 
