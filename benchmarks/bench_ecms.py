@@ -30,7 +30,9 @@ def main():
             t = time.perf_counter() - t0
             s0 = r.info.get("s0", float("nan"))
             shots = r.info.get("shots", "-")
-            label = "fast" if opts is fast else opts.get("costate", "auto" if method == "ecms" else "-")
+            label = (
+                "fast" if opts is fast else opts.get("costate", "auto" if method == "ecms" else "-")
+            )
             print(f"   {scenario:<16} {method:<6} {label:<10} {r.status:<8} "
                   f"{(r.objective_J - lb) / lb * 100:>8.3f} {s0:>8.4f} {shots!s:>6} {t:>9.2f}")  # fmt: skip
 

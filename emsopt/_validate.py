@@ -8,28 +8,52 @@ import numpy as np
 
 from .errors import InvalidParameterError
 
+#: the largest magnitude any physical input may have: beyond it products and squares in the
+#: stage formulas overflow (a capacity of 1e308 made "inf Ah" and a status "ok")
+MAX_MAGNITUDE = 1e15
+#: cells in series or in parallel of a battery or SC bank (a large bus pack has a few thousand)
+MAX_CELLS = 100_000
 
-def positive(name: str, value, *, allow_zero: bool = False) -> float:
-    """``value`` as a float that is finite and > 0 (>= 0 with allow_zero)."""
+
+def positive(
+    name: str, value, *, allow_zero: bool = False, maximum: float = MAX_MAGNITUDE
+) -> float:
+    """``value`` as a float that is finite, > 0 (>= 0 with allow_zero) and <= maximum; a bool
+    is not a number here."""
     try:
+        if isinstance(value, (bool, np.bool_)):
+            raise TypeError
         x = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InvalidParameterError(f"{name}: expected a number, got {value!r}") from None
-    if not math.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
+    if not math.isfinite(x) or x < 0 or (x == 0 and not allow_zero) or x > maximum:
         valid = ">= 0" if allow_zero else "> 0"
-        raise InvalidParameterError(f"{name}: got {value!r}, valid is a finite number {valid}")
+        raise InvalidParameterError(
+            f"{name}: got {value!r}, valid is a finite number {valid} and <= {maximum:g}"
+        )
     return x
 
 
-def integer(name: str, value, *, minimum: int = 1) -> int:
-    """``value`` as an int >= minimum (a float with an integral value is accepted)."""
+def integer(name: str, value, *, minimum: int = 1, maximum: int | None = None) -> int:
+    """``value`` as an int >= minimum (and <= maximum when given; a float with an integral
+    value is accepted, a bool is not)."""
     try:
-        ok = not isinstance(value, bool) and int(value) == value and value >= minimum
+        ok = (not isinstance(value, (bool, np.bool_)) and int(value) == value
+              and value >= minimum and (maximum is None or value <= maximum))  # fmt: skip
     except (TypeError, ValueError, OverflowError):
         ok = False
     if not ok:
-        raise InvalidParameterError(f"{name}: got {value!r}, valid is an integer >= {minimum}")
+        top = f" and <= {maximum:,}" if maximum is not None else ""
+        raise InvalidParameterError(
+            f"{name}: got {_short(value)}, valid is an integer >= {minimum}{top}"
+        )
     return int(value)
+
+
+def _short(value) -> str:
+    """repr of a value for a message, never more than 60 characters (a 400-digit integer)."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:40] + f"... ({len(text)} characters)"
 
 
 def fraction(name: str, value, *, low: float = 0.0, high: float = 1.0) -> float:

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _validate as check
+from ._validate import MAX_CELLS
 from .errors import InvalidParameterError
 
 
@@ -42,7 +43,7 @@ class Battery:
     def __post_init__(self):
         set_ = object.__setattr__
         for key in ("cells_series", "cells_parallel"):
-            set_(self, key, check.integer(f"battery {key}", getattr(self, key)))
+            set_(self, key, check.integer(f"battery {key}", getattr(self, key), maximum=MAX_CELLS))
         set_(
             self,
             "cell_capacity_ah",

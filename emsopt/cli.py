@@ -7,8 +7,8 @@ is not feasible makes ``solve`` exit with status 1.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
+import tempfile
 import tomllib
 from pathlib import Path
 
@@ -28,7 +28,7 @@ def _pairs(items, what, form="KEY=VALUE"):
 def _parse_value(raw: str):
     try:
         return tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):
         return raw
 
 
@@ -129,6 +129,8 @@ def cmd_compare(args):
 
     scenario = load_scenario(args.scenario, _pairs(args.set, "--set"))
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
+    if args.methods is not None and not methods:
+        raise InvalidParameterError(f"--methods '{args.methods}': no method name given")
     names = methods or method_names()
     per = _method_options(args.option, names)
     if args.report:
@@ -253,8 +255,25 @@ def _check_output(path, flag: str) -> None:
         raise InvalidParameterError(
             f"{flag}: cannot make the folder '{p.parent}' ('{up}' is a file, not a folder)"
         )
-    if not os.access(up, os.W_OK | os.X_OK):
-        raise InvalidParameterError(f"{flag}: cannot write into '{up}' (no permission)")
+    try:  # an unnamed temporary file (O_TMPFILE on Linux): nothing visible is written
+        with tempfile.TemporaryFile(dir=up):
+            pass
+    except OSError as exc:
+        raise InvalidParameterError(
+            f"{flag}: cannot write into '{up}' ({exc.strerror or exc})"
+        ) from None
+    if flag == "--plot":
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from matplotlib.figure import Figure
+
+        kinds = Figure().canvas.get_supported_filetypes()
+        if p.suffix.lower().lstrip(".") not in kinds:
+            raise InvalidParameterError(
+                f"--plot: '{path}' has no figure format matplotlib writes; end it in one of "
+                f"{', '.join('.' + k for k in sorted(kinds))}"
+            )
 
 
 def _make_folder(path) -> Path:
@@ -381,13 +400,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _printable(text: str, limit: int = 2000) -> str:
+    """One line for a terminal: control characters (an ANSI escape in a name) shown as '?',
+    at most ``limit`` characters."""
+    text = "".join(c if c.isprintable() else "?" for c in text)
+    return text if len(text) <= limit else text[: limit - 20] + " ... (cut)"
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return args.func(args)
     except EmsoptError as exc:
-        print(f"emsopt: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        print(f"emsopt: error: {_printable(' '.join(str(exc).split()))}", file=sys.stderr)
         return 2
     except OSError as exc:
         print(f"emsopt: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),

@@ -219,6 +219,22 @@ def _check_options(names, per_method_options):
             raise InvalidParameterError(f"options given for method '{key}', which is not compared")
 
 
+def _method_list(methods) -> list[str]:
+    """``methods`` as a list of registered names (None: every registered method); an empty
+    list, a bare string or a name that is not registered raise, each options checked before
+    any method runs."""
+    if methods is None:
+        return method_names()
+    if isinstance(methods, str) or not all(isinstance(m, str) for m in methods):
+        raise InvalidParameterError(f"methods: expected a list of method names, got {methods!r}")
+    names = list(methods)
+    if not names:
+        raise InvalidParameterError("methods: an empty list; give at least one method name")
+    for name in names:
+        get_method(name)  # an unknown name raises before anything runs
+    return names
+
+
 def compare(problem: PowerSplitProblem, methods=None, *, bound: bool = True, progress=None,
             **per_method_options) -> Comparison:  # fmt: skip
     """Run ``methods`` (default: every registered method) on ``problem``;
@@ -226,7 +242,7 @@ def compare(problem: PowerSplitProblem, methods=None, *, bound: bool = True, pro
     the convex relaxation's certified lower bound fills gap_pct of every result (the bound of
     a compared ``convex`` run, else one solve of it, cached per problem). ``progress``, if
     given, is called as progress(i, n, method, result) after each method."""
-    names = list(methods) if methods else method_names()
+    names = _method_list(methods)
     _check_options(names, per_method_options)
     results = []
     for i, name in enumerate(names, 1):
@@ -309,7 +325,7 @@ def compare_sweep(scenario, key: str, values, methods=None, **per_method_options
     from .scenario import resolve_key
     from .solve import solve
 
-    names = list(methods) if methods else method_names()
+    names = _method_list(methods)
     _check_options(names, per_method_options)
     values = list(values)
     if not values:

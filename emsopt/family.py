@@ -302,4 +302,3 @@ def bound_counts(rows) -> dict:
             key = "infeasible"
         counts[key] = counts.get(key, 0) + 1
     return counts
-

@@ -7,6 +7,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _validate as check
+from .errors import InvalidParameterError
+
+MAX_GEARS = 32
 
 
 @dataclass(frozen=True)
@@ -25,6 +28,10 @@ class Gearbox:
     def __post_init__(self):
         set_ = object.__setattr__
         set_(self, "ratios", check.array("gearbox ratios", self.ratios, positive_values=True))
+        if self.ratios.size > MAX_GEARS:  # the demand is computed for every gear at every stage
+            raise InvalidParameterError(
+                f"gearbox ratios: {self.ratios.size:,} gears; valid is 1 to {MAX_GEARS}"
+            )
         set_(self, "final_drive", check.positive("gearbox final_drive", self.final_drive))
         set_(self, "efficiency", check.fraction("gearbox efficiency", self.efficiency, low=1e-3))
 

@@ -40,11 +40,49 @@ MIN_STAGE_S = 1e-6
 MASS_RANGE_KG = (1.0, 1.0e6)
 
 
+#: the largest input file read [bytes]: a route, scenario or parameter file (a 1 Hz cycle of a
+#: year is about 30 MB); /dev/zero as a route was read until memory ran out
+MAX_FILE_BYTES = 256 * 2**20
+
+
+def read_bytes(path, what: str) -> bytes:
+    """The bytes of an input file, at most MAX_FILE_BYTES (read no further than one byte past
+    it, so a device or a huge file costs nothing): InvalidParameterError naming the file
+    beyond; OSError as the caller's to report."""
+    from pathlib import Path
+
+    with open(Path(path), "rb") as fh:
+        data = fh.read(MAX_FILE_BYTES + 1)
+    if len(data) > MAX_FILE_BYTES:
+        raise InvalidParameterError(
+            f"{what} '{path}': larger than {MAX_FILE_BYTES // 2**20} MiB (emsopt.limits."
+            "MAX_FILE_BYTES); is it the right file?"
+        )
+    return data
+
+
+def read_text(path, what: str) -> str:
+    """read_bytes decoded as UTF-8 (a byte-order mark accepted); InvalidParameterError naming
+    the file and the first bad byte otherwise."""
+    data = read_bytes(path, what)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InvalidParameterError(
+            f"{what} '{path}': not a UTF-8 text file (byte {exc.start} is "
+            f"0x{data[exc.start]:02x}); save it as UTF-8"
+        ) from None
+
+
 def check_size(key: str, size: float, limit: int, what: str, hint: str = "") -> int:
     """``size`` as an int, or InvalidParameterError naming ``key``, the size and the limit
     (``what``: what is counted, ``hint``: how to stay within it)."""
-    if not math.isfinite(size) or size > limit:
-        shown = f"{size:,.0f}" if math.isfinite(size) else str(size)
+    too_big = size > limit if isinstance(size, int) else (not math.isfinite(size) or size > limit)
+    if too_big:
+        if isinstance(size, int):
+            shown = f"{size:,}" if size < 10**30 else f"about 1e{len(str(size)) - 1}"
+        else:
+            shown = f"{size:,.0f}" if math.isfinite(size) and size < 1e30 else f"{size:g}"
         name = {MAX_STAGES: "MAX_STAGES", MAX_ROUTE_POINTS: "MAX_ROUTE_POINTS",
                 MAX_DP_CELLS: "MAX_DP_CELLS", MAX_FAMILY_SEEDS: "MAX_FAMILY_SEEDS"}.get(limit)  # fmt: skip
         where = f" (emsopt.limits.{name})" if name else ""

@@ -17,6 +17,7 @@ from .battery import Battery
 from .converter import Converter
 from .errors import InvalidParameterError, UnknownNameError
 from .gearbox import Gearbox
+from .limits import read_text
 from .motor import Motor
 from .powertrain import Powertrain
 from .supercapacitor import Supercapacitor
@@ -212,6 +213,8 @@ def load_parameter_set(name_or_path) -> ParameterSet:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InvalidParameterError(f"parameter set '{label}': malformed TOML ({exc})") from None
+    except RecursionError:
+        raise InvalidParameterError(f"parameter set '{label}': nested too deeply") from None
     values, sources = {}, {}
     for section, table in SCHEMA.items():
         if section not in data or not isinstance(data[section], dict):
@@ -258,7 +261,7 @@ def _read(name_or_path):
     p = Path(str(name_or_path))
     if p.suffix == ".toml" or p.exists():
         try:
-            return p.read_text(), p.stem, str(p)
+            return read_text(p, "parameter set"), p.stem, str(p)
         except OSError as exc:
             raise InvalidParameterError(
                 f"cannot read parameter set '{p}': {exc.strerror}"

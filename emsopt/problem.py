@@ -46,7 +46,9 @@ class ProblemCache:
     def _check(cls, key):
         kind = key[0] if isinstance(key, tuple) else key
         if kind not in cls.KINDS:
-            raise KeyError(f"ProblemCache: {kind!r} is not a declared kind ({', '.join(cls.KINDS)})")
+            raise KeyError(
+                f"ProblemCache: {kind!r} is not a declared kind ({', '.join(cls.KINDS)})"
+            )
         return key
 
     def __contains__(self, key) -> bool:
@@ -106,6 +108,9 @@ class PowerSplitProblem:
         sc = self.powertrain.supercapacitor
         bw = self.soc_batt_window or (bat.soc_min, bat.soc_max)
         sw = self.soc_sc_window or (sc.soc_min, sc.soc_max)
+        for name, w in (("soc_batt_window", bw), ("soc_sc_window", sw)):
+            if isinstance(w, (str, bytes)) or np.size(w) != 2:
+                raise InvalidParameterError(f"{name}: got {w!r}; valid is (min, max)")
         bw = (check.fraction("soc_batt_min", bw[0]), check.fraction("soc_batt_max", bw[1]))
         sw = (check.fraction("soc_sc_min", sw[0]), check.fraction("soc_sc_max", sw[1]))
         check.window("battery SoC window (soc_batt_min, soc_batt_max)", *bw)
@@ -128,7 +133,10 @@ class PowerSplitProblem:
             raise InvalidParameterError(
                 f"terminal_sc: got {self.terminal_sc!r}, valid is one of {', '.join(TERMINAL_SC)}"
             )
-        self.current_weight = check.positive("current_weight", self.current_weight, allow_zero=True)
+        # c_I of 1e3 W/A^2 already makes 100 A cost 10 MW: beyond it, a typo (1e308 gave an
+        # "inf kWh" objective with status ok)
+        self.current_weight = check.positive("current_weight", self.current_weight,
+                                             allow_zero=True, maximum=1e3)  # fmt: skip
         self._check_static_feasibility()
 
     # --- derived quantities -----------------------------------------------------------------

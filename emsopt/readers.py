@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InvalidRouteError, UnknownNameError
-from .limits import MAX_DURATION_S, MAX_GRADE, MAX_SPEED_MPS, MIN_STAGE_S, check_range
+from .errors import EmsoptError, InvalidRouteError, UnknownNameError
+from .limits import MAX_DURATION_S, MAX_GRADE, MAX_SPEED_MPS, MIN_STAGE_S, check_range, read_text
 from .route import Route
 from .route import finite_array as _column
 
@@ -101,8 +101,13 @@ def _elevation(name, ds, grade, elevation_m):
     if grade is not None and elevation_m is not None:
         raise InvalidRouteError(f"{name}: give either grade or elevation, not both")
     if elevation_m is not None:
-        return _column("elevation_m", elevation_m)
+        z = _column("elevation_m", elevation_m)
+        if z.size != ds.size + 1:
+            raise InvalidRouteError(f"{name}: {z.size} elevations for {ds.size + 1} points")
+        return z
     g = np.zeros(ds.size + 1) if grade is None else _column("grade", grade)
+    if g.size != ds.size + 1:
+        raise InvalidRouteError(f"{name}: {g.size} grades for {ds.size + 1} points")
     check_range("grade", g, -MAX_GRADE, MAX_GRADE, "(rise over run)", name)
     theta = np.arctan(0.5 * (g[:-1] + g[1:]))
     return np.concatenate([[0.0], np.cumsum(ds * np.sin(theta))])
@@ -147,25 +152,21 @@ def _collapse_standstill(s, v, z, dt, *, name, source) -> Route:
 # --------------------------------------------------------------------------------------------
 def read_csv(path, *, name: str | None = None) -> Route:
     """A route from a CSV file (columns as in the module docstring)."""
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
+    path = _path(path, "CSV route")
+    try:  # at most limits.MAX_FILE_BYTES; a byte-order mark (spreadsheet exports) accepted
+        text = read_text(path, "CSV route")
     except OSError as exc:
         raise InvalidRouteError(f"cannot read CSV route '{path}': {exc.strerror}") from None
-    try:
-        text = raw.decode("utf-8-sig")  # a byte-order mark (spreadsheet exports) is accepted
-    except UnicodeDecodeError as exc:
-        raise InvalidRouteError(
-            f"{path}: not a UTF-8 text file (byte {exc.start} is 0x{raw[exc.start]:02x}); "
-            "save the CSV as UTF-8"
-        ) from None
     route = _read_csv_text(text, source=str(path))
     object.__setattr__(route, "name", name or path.stem)
     return route
 
 
 def _read_csv_text(text: str, *, source: str) -> Route:
-    rows = list(csv.reader(io.StringIO(text)))
+    try:
+        rows = list(csv.reader(io.StringIO(text)))
+    except csv.Error as exc:  # a field longer than the csv module's limit, a NUL byte
+        raise InvalidRouteError(f"{source}: not a readable CSV ({exc})") from None
     rows = [r for r in rows if r and any(c.strip() for c in r) and not r[0].startswith("#")]
     if not rows:
         raise InvalidRouteError(f"{source}: empty CSV; expected a header and at least 2 rows")
@@ -189,7 +190,8 @@ def _read_csv_text(text: str, *, source: str) -> Route:
             f"{', '.join(sorted(known))}"
         )
     if len(set(header)) != len(header):
-        raise InvalidRouteError(f"{source}: a column name appears twice in the header {header}")
+        twice = next(h for h in header if header.count(h) > 1)
+        raise InvalidRouteError(f"{source}: the column '{twice[:32]}' appears twice in the header")
     data = {h: [] for h in header}
     for line_no, row in enumerate(rows[1:], start=2):
         if len(row) != len(header):
@@ -239,8 +241,9 @@ def _read_csv_text(text: str, *, source: str) -> Route:
             f"{source}: no time_s or distance column; add time_s (a drive cycle) or "
             "distance_m (a profile along the road)"
         )
-    return from_profile(s, v, grade, elevation, dwell_s=cols.get("dwell_s"), name=source,
-                        source=source)
+    return from_profile(
+        s, v, grade, elevation, dwell_s=cols.get("dwell_s"), name=source, source=source
+    )
 
 
 def from_profile(
@@ -256,6 +259,8 @@ def from_profile(
     stops_s, stops_dwell = np.zeros(0), np.zeros(0)
     if dwell_s is not None:
         d = _column("dwell_s", dwell_s)
+        if d.size != s.size:
+            raise InvalidRouteError(f"{name}: {d.size} dwell times for {s.size} points")
         check_range("dwell", d, 0.0, MAX_DURATION_S, "s", name)
         short = np.flatnonzero((d > 0) & (d < MIN_STAGE_S))
         if short.size:
@@ -295,14 +300,17 @@ def read_gpx(
     import gpxpy
     import gpxpy.gpx
 
-    path = Path(path)
+    path = _path(path, "GPX route")
     label = name or path.stem
     try:
-        gpx = gpxpy.parse(path.read_text())
+        gpx = gpxpy.parse(read_text(path, "GPX route"))
+    except EmsoptError:
+        raise
     except OSError as exc:
         raise InvalidRouteError(f"cannot read GPX '{path}': {exc.strerror}") from None
     except Exception as exc:  # gpxpy raises several types for malformed XML
-        raise InvalidRouteError(f"{path}: malformed GPX ({str(exc).splitlines()[0]})") from None
+        first = (str(exc).splitlines() or [type(exc).__name__])[0][:200]
+        raise InvalidRouteError(f"{path}: malformed GPX ({first})") from None
     pts = [p for trk in gpx.tracks for seg in trk.segments for p in seg.points]
     if not pts:
         pts = [p for rte in gpx.routes for p in rte.points]
@@ -330,9 +338,15 @@ def read_gpx(
     z = smooth_elevation(x, ele, smoothing_m)
     source = f"GPX {path}"
     times = [p.time for p in pts]
-    speeds = [p.speed for p in pts]
+    speeds = [getattr(p, "speed", None) for p in pts]  # route points (<rte>) have none
     if all(t is not None for t in times):
         t = np.array([(tt - times[0]).total_seconds() for tt in times])
+        if (
+            isinstance(stop_speed_mps, bool)
+            or not isinstance(stop_speed_mps, (int, float))
+            or not (0.0 <= stop_speed_mps <= 10.0)
+        ):
+            raise InvalidRouteError(f"stop_speed_mps: got {stop_speed_mps!r}; valid is 0 to 10 m/s")
         return _gpx_timed(x, z, t, stop_speed_mps, label, source, lat, lon, path)
     if all(s is not None for s in speeds):
         keep = np.concatenate([[True], dx > 0])
@@ -345,7 +359,11 @@ def read_gpx(
             f"{path}: the GPX has neither timestamps nor a speed per point; give a constant "
             "cruise speed (cruise_speed_kmh, CLI/scenario key route.cruise_speed_kmh)"
         )
-    if not (cruise_speed_kmh > 0 and math.isfinite(cruise_speed_kmh)):
+    if (
+        isinstance(cruise_speed_kmh, bool)
+        or not isinstance(cruise_speed_kmh, (int, float))
+        or not (0 < cruise_speed_kmh <= MAX_SPEED_MPS * 3.6 and math.isfinite(cruise_speed_kmh))
+    ):
         raise InvalidRouteError(f"cruise_speed_kmh: got {cruise_speed_kmh}, valid is > 0")
     keep = np.concatenate([[True], dx > 0])
     xs, zs = x[keep], z[keep]
@@ -365,7 +383,14 @@ def _along_road(x, z):
     return np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(z)))])
 
 
+def _path(path, what: str) -> Path:
+    if not isinstance(path, (str, Path)) or not str(path):
+        raise InvalidRouteError(f"{what}: expected a file path, got {path!r}")
+    return Path(path)
+
+
 def _gpx_timed(x, z, t, stop_speed, label, source, lat, lon, path) -> Route:
+    check_range("time of point", t, 0.0, MAX_DURATION_S, "s after the first point", str(path))
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
@@ -420,9 +445,23 @@ def _gpx_timed(x, z, t, stop_speed, label, source, lat, lon, path) -> Route:
 
 
 def smooth_elevation(x, z, window_m: float):
-    """Centred moving average of z over a distance window [m] (resampled at <= 1 m)."""
-    if window_m <= 0:
+    """Centred moving average of z over a distance window [m] (resampled at <= 1 m; 0: no
+    smoothing). The window is at least 1 m (the resampled route has at most
+    limits.MAX_ROUTE_POINTS points) and at most the route's length."""
+    from .limits import MAX_ROUTE_POINTS, check_size
+
+    if (
+        isinstance(window_m, bool)
+        or not isinstance(window_m, (int, float, np.floating))
+        or not (math.isfinite(window_m) and (window_m == 0 or 1.0 <= window_m <= 1e6))
+    ):
+        raise InvalidRouteError(
+            f"smoothing_m: got {window_m!r}; valid is 0 (no smoothing) or 1 to 1e6 m"
+        )
+    if window_m == 0:
         return np.asarray(z, float)
+    check_size("smoothing_m", (x[-1] - x[0]) / min(1.0, window_m / 10.0), MAX_ROUTE_POINTS,
+               "resampled points", "the route is too long for this window")  # fmt: skip
     step = min(1.0, window_m / 10.0)
     grid = np.arange(x[0], x[-1] + step, step)
     zg = np.interp(grid, x, z)

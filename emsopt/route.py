@@ -215,7 +215,6 @@ class Route:
         of every lap (the terminus; added to any dwell the route has at its ends). Elevation
         continues from lap to lap; a lap must end at the speed it starts with."""
         from ._validate import integer, positive
-
         from .limits import MAX_DURATION_S, MAX_ROUTE_POINTS, check_size
 
         laps = integer("laps", laps)
@@ -225,7 +224,7 @@ class Route:
                                     f"{MAX_DURATION_S:g} s")  # fmt: skip
         check_size("laps", laps * (self.s_m.size - 1 + 2 * self.stop_s_m.size) + 1,
                    MAX_ROUTE_POINTS, "route points",
-                   f"{laps:,} laps of {self.s_m.size:,} points each")  # fmt: skip
+                   f"laps of {self.s_m.size:,} points each")  # fmt: skip
         if laps == 1 and lap_stop_s == 0.0:
             return self
         v0, v1 = self.v_mps[0], self.v_mps[-1]
@@ -272,7 +271,12 @@ class Route:
 
 def finite_array(what: str, value) -> np.ndarray:
     """``value`` as a 1-D float array; a NaN or infinity raises, naming its index."""
-    a = np.asarray(value, dtype=float).ravel()
+    try:
+        a = np.asarray(value, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise InvalidRouteError(
+            f"{what}: expected a list of numbers, got {str(value)[:60]!r}"
+        ) from None
     bad = np.flatnonzero(~np.isfinite(a))
     if bad.size:
         raise InvalidRouteError(

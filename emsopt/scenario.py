@@ -11,6 +11,7 @@ from importlib import resources
 from pathlib import Path
 
 from .errors import InvalidParameterError, UnknownNameError
+from .limits import read_text
 
 DEFAULT_SCENARIO = "bus-vecto-urban"
 
@@ -79,6 +80,11 @@ class Scenario:
     def with_overrides(self, overrides: dict) -> "Scenario":
         """A copy with values replaced; keys 'section.key' or unique bare keys; string values
         are parsed as TOML values (numbers, booleans) or taken as strings."""
+        if not isinstance(overrides, dict) or not all(isinstance(k, str) for k in overrides):
+            raise InvalidParameterError(
+                f"scenario overrides: expected a dict of key -> value with str keys, got "
+                f"{str(overrides)[:60]!r}"
+            )
         data = copy.deepcopy(self.data)
         for key, raw in overrides.items():
             section, name = resolve_key(key)
@@ -198,12 +204,12 @@ def _coerce(key, raw, typ):
     if isinstance(raw, str):
         try:
             value = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
+        except (tomllib.TOMLDecodeError, RecursionError):
             value = raw
     if typ is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
-    if typ is str and not isinstance(value, str):
-        value = str(raw)
+    if typ is str and not isinstance(value, str) and isinstance(raw, str):
+        value = raw  # a command-line text that TOML reads as a number: the text itself
     if not isinstance(value, typ) or (typ is float and isinstance(value, bool)):
         raise InvalidParameterError(f"scenario key '{key}': got {raw!r}, expected a {typ.__name__}")
     return value
@@ -214,7 +220,7 @@ def load_scenario(name_or_path=DEFAULT_SCENARIO, overrides: dict | None = None) 
     p = Path(str(name_or_path))
     if p.suffix == ".toml" or p.exists():
         try:
-            text = p.read_text()
+            text = read_text(p, "scenario")
         except OSError as exc:
             raise InvalidParameterError(f"cannot read scenario '{p}': {exc.strerror}") from None
         base, source = p.resolve().parent, str(p)
@@ -233,6 +239,8 @@ def load_scenario(name_or_path=DEFAULT_SCENARIO, overrides: dict | None = None) 
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InvalidParameterError(f"scenario '{name_or_path}': malformed TOML ({exc})") from None
+    except RecursionError:
+        raise InvalidParameterError(f"scenario '{name_or_path}': nested too deeply") from None
     for key, value in data.items():
         if isinstance(value, dict):
             if key not in SCHEMA or key == "":
@@ -251,5 +259,7 @@ def load_scenario(name_or_path=DEFAULT_SCENARIO, overrides: dict | None = None) 
             raise InvalidParameterError(
                 f"scenario '{name_or_path}': unknown key '{key}'; {_suggest(key, SCHEMA[''])}"
             )
+        else:
+            data[key] = _coerce(key, value, SCHEMA[""][key][0])
     scenario = Scenario(data, base, source)
     return scenario.with_overrides(overrides) if overrides else scenario

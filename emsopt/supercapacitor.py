@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from . import _validate as check
+from ._validate import MAX_CELLS
 from .errors import InvalidParameterError
 from .physics import sc_energy, sc_voltage
 
@@ -38,7 +39,11 @@ class Supercapacitor:
     def __post_init__(self):
         set_ = object.__setattr__
         for key in ("cells_series", "cells_parallel"):
-            set_(self, key, check.integer(f"supercapacitor {key}", getattr(self, key)))
+            set_(
+                self,
+                key,
+                check.integer(f"supercapacitor {key}", getattr(self, key), maximum=MAX_CELLS),
+            )
         for key in ("cell_capacitance_f", "cell_esr_ohm", "cell_rated_voltage_v", "max_current_a"):
             set_(self, key, check.positive(f"supercapacitor {key}", getattr(self, key)))
         set_(self, "soc_min", check.fraction("supercapacitor soc_min", self.soc_min))

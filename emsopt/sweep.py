@@ -48,7 +48,8 @@ from .errors import EmsoptError, InfeasibleProblemError, InvalidParameterError
 
 KEY_COLUMNS = ("cell_id", "scenario", "method")
 TAIL_COLUMNS = ("bound_J", "bound_status", "bound_error", "error", "cell_wall_s", "worker")
-WORKER_FAILURE = "worker failure: "  # a row whose cell never ran to its end: rerun on resume
+WORKER_FAILURE = "worker failure: "
+MAX_WORKERS = 256  # processes (and numba threads) of a local cluster  # a row whose cell never ran to its end: rerun on resume
 
 
 @dataclass(frozen=True)
@@ -446,8 +447,11 @@ def run_cells(cells, *, out, scheduler=None, workers: int = 2, threads_per_worke
     call it with their own cells."""
     import pandas as pd
 
-    if int(workers) < 1 or int(threads_per_worker) < 1:
-        raise InvalidParameterError(f"{label}: workers and threads_per_worker must be >= 1")
+    if not (1 <= int(workers) <= MAX_WORKERS and 1 <= int(threads_per_worker) <= MAX_WORKERS):
+        raise InvalidParameterError(
+            f"{label}: workers={workers}, threads={threads_per_worker}; valid is 1 to "
+            f"{MAX_WORKERS} each (a local cluster; give --scheduler for a larger one)"
+        )
     keys = sorted(dict.fromkeys(k for c in cells for k in c.parameters()))
     table = Table(out, keys)
     with table.exclusive():  # one sweep per table: a second one is refused
@@ -473,7 +477,7 @@ def _run_on_dask(cells, table, scheduler, workers, threads, bound, bar):
     if scheduler:
         try:
             client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise InvalidParameterError(
                 f"sweep: cannot reach the Dask scheduler at '{scheduler}' ({exc})"
             ) from None

@@ -148,8 +148,8 @@ def test_the_cli_refuses_the_map_in_one_line(tmp_path, capsys):
 
 @pytest.mark.parametrize(
     "field, value, match",
-    [("dt", [1.0, 0.0, 1.0], "stages dt: 0.0 s at stage 1"),
-     ("dt", [1.0, -2.0, 1.0], "stages dt: -2.0 s at stage 1"),
+    [("dt", [1.0, 0.0, 1.0], "stages dt: 0 s at stage 1; valid is dt >= 1e-06 s"),
+     ("dt", [1.0, -2.0, 1.0], "stages dt: -2 s at stage 1"),
      ("P_D", [1.0, np.nan, 1.0], "stages P_D: value at stage 1 is nan"),
      ("ds", [1.0, np.inf, 1.0], "stages ds: value at stage 1 is inf"),
      ("P_motor", [1.0, 2.0], "stages P_motor: 2 values for 3 stages")],

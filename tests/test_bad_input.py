@@ -26,7 +26,7 @@ FILES = {
     "speed_1e308.csv": "time_s,speed_mps\n0,0\n1,1e308\n2,0\n",
     "time_1e300.csv": "time_s,speed_mps\n0,0\n1,5\n2,0\n1e300,0\n",
     "stop_1e12.csv": "time_s,speed_mps\n0,0\n1,5\n2,0\n1000000000000,0\n1000000000001,5\n"
-                     "1000000000002,0\n",
+    "1000000000002,0\n",
     "dwell_1e12.csv": "distance_m,speed_mps,dwell_s\n0,0,0\n50,5,0\n100,0,1e12\n",
     "grade_500.csv": "time_s,speed_mps,grade\n0,0,0\n1,5,5\n2,0,0\n",
     "misspelled.csv": "time_s,sped_mps\n0,0\n1,5\n2,0\n",
@@ -48,8 +48,10 @@ def files(tmp_path_factory):
     secret.write_text("root:x:0:0:the first line of a private file\nmore\n")
     (d / "link.csv").symlink_to(secret)
     heavy = (Path(emsopt.__file__).parent / "data" / "parameters" / "car.toml").read_text()
-    (d / "heavy.toml").write_text(heavy.replace('value = 1600.0', 'value = 1.0e9', 1))
+    (d / "heavy.toml").write_text(heavy.replace("value = 1600.0", "value = 1.0e9", 1))
     (d / "a_file").write_text("in the way of a folder\n")
+    (d / "name_list.toml").write_text('name = [1, 2]\nvehicle = "car"\n[route]\ncycle = "udds"\n')
+    (d / "latin1.toml").write_bytes('name = "Stra\xdfe"\n'.encode("latin-1"))
     return d
 
 
@@ -62,56 +64,227 @@ def scenario_file(d: Path, route: str, kind: str = "time", vehicle: str = "car")
 
 # (id, CLI arguments after the command, the message's telling part); {d} is the files' folder
 CASES = [
-    ("laps_1e9", ["solve", "--method", "battery_only", "--set", "laps=1000000000"],
-     "laps: this would make 5,806,000,000,001 route points"),
-    ("dt_1e-7", ["solve", "--method", "battery_only", "--set", "kind=time", "--set", "dt_s=1e-7"],
-     "dt_s: this would make 81,300,000,001 time stages"),
-    ("ds_1e-9", ["solve", "--method", "battery_only", "--set", "ds_m=1e-9"],
-     "ds_m: this would make"),
-    ("dt_negative", ["solve", "--method", "battery_only", "--set", "kind=time",
-                     "--set", "dt_s=-1"], "dt"),
-    ("soc_nan", ["solve", "--method", "battery_only", "--set", "soc_batt_initial=nan"],
-     "soc_batt_initial"),
-    ("soc_1.5", ["solve", "--method", "battery_only", "--set", "soc_batt_initial=1.5"],
-     "soc_batt_initial"),
-    ("misspelled_key", ["solve", "--method", "battery_only", "--set", "soc_bat_initial=0.5"],
-     "did you mean 'soc_batt_initial'"),
+    (
+        "laps_1e9",
+        ["solve", "--method", "battery_only", "--set", "laps=1000000000"],
+        "laps: this would make 5,806,000,000,001 route points",
+    ),
+    (
+        "dt_1e-7",
+        ["solve", "--method", "battery_only", "--set", "kind=time", "--set", "dt_s=1e-7"],
+        "dt_s: this would make 81,300,000,001 time stages",
+    ),
+    (
+        "ds_1e-9",
+        ["solve", "--method", "battery_only", "--set", "ds_m=1e-9"],
+        "ds_m: this would make",
+    ),
+    (
+        "dt_negative",
+        ["solve", "--method", "battery_only", "--set", "kind=time", "--set", "dt_s=-1"],
+        "dt",
+    ),
+    (
+        "soc_nan",
+        ["solve", "--method", "battery_only", "--set", "soc_batt_initial=nan"],
+        "soc_batt_initial",
+    ),
+    (
+        "soc_1.5",
+        ["solve", "--method", "battery_only", "--set", "soc_batt_initial=1.5"],
+        "soc_batt_initial",
+    ),
+    (
+        "misspelled_key",
+        ["solve", "--method", "battery_only", "--set", "soc_bat_initial=0.5"],
+        "did you mean 'soc_batt_initial'",
+    ),
     ("unknown_method", ["solve", "--method", "no_such_method"], "no_such_method"),
-    ("dp_cells", ["solve", "--method", "dp", "--option", "dp.grid_points=1000000000000"],
-     "DP cells"),
-    ("speed_1e308", ["solve", "--method", "battery_only", "--scenario", "{speed_1e308.csv}"],
-     "speed at index 1 is 1e+308 m/s"),
-    ("time_1e300", ["solve", "--method", "battery_only", "--scenario", "{time_1e300.csv}"],
-     "time at index 3 is 1e+300"),
-    ("stop_1e12", ["solve", "--method", "battery_only", "--scenario", "{stop_1e12.csv}"],
-     "time at index 3 is 1e+12"),
-    ("dwell_1e12", ["solve", "--method", "battery_only", "--scenario", "{dwell_1e12.csv:position}"],
-     "dwell at index 2 is 1e+12 s"),
-    ("grade_500", ["solve", "--method", "battery_only", "--scenario", "{grade_500.csv}"],
-     "grade at index 1 is 5"),
-    ("misspelled_column", ["solve", "--method", "battery_only", "--scenario", "{misspelled.csv}"],
-     "did you mean 'speed_mps'"),
-    ("latin1", ["solve", "--method", "battery_only", "--scenario", "{latin1.csv}"],
-     "not a UTF-8 text file"),
-    ("binary", ["solve", "--method", "battery_only", "--scenario", "{binary.csv}"],
-     "not a UTF-8 text file"),
-    ("system_file", ["solve", "--method", "battery_only", "--scenario", "{link.csv}"],
-     "the first line is not a header"),
-    ("gpx_ele_nan", ["solve", "--method", "battery_only", "--scenario", "{ele_nan.gpx:position}"],
-     "ele_nan.gpx: elevation (<ele>) of point at index 1 is nan"),
-    ("gpx_lat_148", ["solve", "--method", "battery_only", "--scenario", "{lat_148.gpx:position}"],
-     "latitude of point at index 0 is 148"),
-    ("mass_1e9", ["solve", "--method", "battery_only", "--set", "vehicle={heavy.toml}"],
-     "mass_kg: got 1e+09 kg"),
-    ("plot_under_a_file", ["solve", "--method", "battery_only", "--set", "route.laps=1",
-                           "--scenario", "bus-sort2", "--plot", "{a_file}/x.png"],
-     "--plot: cannot make the folder"),
+    (
+        "dp_cells",
+        ["solve", "--method", "dp", "--option", "dp.grid_points=1000000000000"],
+        "DP cells",
+    ),
+    (
+        "speed_1e308",
+        ["solve", "--method", "battery_only", "--scenario", "{speed_1e308.csv}"],
+        "speed at index 1 is 1e+308 m/s",
+    ),
+    (
+        "time_1e300",
+        ["solve", "--method", "battery_only", "--scenario", "{time_1e300.csv}"],
+        "time at index 3 is 1e+300",
+    ),
+    (
+        "stop_1e12",
+        ["solve", "--method", "battery_only", "--scenario", "{stop_1e12.csv}"],
+        "time at index 3 is 1e+12",
+    ),
+    (
+        "dwell_1e12",
+        ["solve", "--method", "battery_only", "--scenario", "{dwell_1e12.csv:position}"],
+        "dwell at index 2 is 1e+12 s",
+    ),
+    (
+        "grade_500",
+        ["solve", "--method", "battery_only", "--scenario", "{grade_500.csv}"],
+        "grade at index 1 is 5",
+    ),
+    (
+        "misspelled_column",
+        ["solve", "--method", "battery_only", "--scenario", "{misspelled.csv}"],
+        "did you mean 'speed_mps'",
+    ),
+    (
+        "latin1",
+        ["solve", "--method", "battery_only", "--scenario", "{latin1.csv}"],
+        "not a UTF-8 text file",
+    ),
+    (
+        "binary",
+        ["solve", "--method", "battery_only", "--scenario", "{binary.csv}"],
+        "not a UTF-8 text file",
+    ),
+    (
+        "system_file",
+        ["solve", "--method", "battery_only", "--scenario", "{link.csv}"],
+        "the first line is not a header",
+    ),
+    (
+        "gpx_ele_nan",
+        ["solve", "--method", "battery_only", "--scenario", "{ele_nan.gpx:position}"],
+        "ele_nan.gpx: elevation (<ele>) of point at index 1 is nan",
+    ),
+    (
+        "gpx_lat_148",
+        ["solve", "--method", "battery_only", "--scenario", "{lat_148.gpx:position}"],
+        "latitude of point at index 0 is 148",
+    ),
+    (
+        "mass_1e9",
+        ["solve", "--method", "battery_only", "--set", "vehicle={heavy.toml}"],
+        "mass_kg: got 1e+09 kg",
+    ),
+    (
+        "plot_under_a_file",
+        [
+            "solve",
+            "--method",
+            "battery_only",
+            "--set",
+            "route.laps=1",
+            "--scenario",
+            "bus-sort2",
+            "--plot",
+            "{a_file}/x.png",
+        ],
+        "--plot: cannot make the folder",
+    ),
     ("family_seeds", ["family", "--seeds", "0:2000000"], "family seeds: this would make"),
     ("family_bad_seed", ["family", "--seeds", "x"], "not a seed or a range"),
     ("argparse_missing", ["solve"], "the following arguments are required: --method"),
     ("argparse_unknown_command", ["optimise"], "invalid choice"),
-    ("sweep_out_not_csv", ["sweep", "--methods", "aecms", "--out", "{d}/t.txt"],
-     "should end in .csv"),
+    (
+        "sweep_out_not_csv",
+        ["sweep", "--methods", "aecms", "--out", "{d}/t.txt"],
+        "should end in .csv",
+    ),
+    # found by a read-only hostile-input review (issue 13), each once a traceback, a memory
+    # blow-up, a hang or an "ok" with an infinite objective
+    (
+        "current_weight_1e308",
+        ["solve", "--method", "battery_only", "--set", "current_weight=1e308"],
+        "current_weight: got 1e+308",
+    ),
+    (
+        "cells_1e18",
+        [
+            "solve",
+            "--method",
+            "battery_only",
+            "--set",
+            "battery_cells_parallel=1000000000000000000",
+        ],
+        "cells_parallel",
+    ),
+    (
+        "laps_400_digits",
+        ["solve", "--method", "battery_only", "--set", "laps=" + "9" * 400],
+        "about 1e",
+    ),
+    (
+        "dp_iterations",
+        ["solve", "--method", "dp", "--option", "dp.max_iterations=1000000000"],
+        "max_iterations",
+    ),
+    (
+        "dp_store_maps_text",
+        ["solve", "--method", "dp", "--option", "dp.store_maps='yes'"],
+        "store_maps",
+    ),
+    (
+        "mpc_horizon_1e12",
+        ["solve", "--method", "mpc", "--option", "mpc.horizon=1000000000000"],
+        "mpc: horizon",
+    ),
+    (
+        "ecms_scan_1e9",
+        ["solve", "--method", "ecms", "--option", "ecms.scan_shots=1000000000"],
+        "scan_shots",
+    ),
+    (
+        "ecms_tolerance_tiny",
+        ["solve", "--method", "ecms", "--option", "ecms.tolerance=1e-300"],
+        "tolerance",
+    ),
+    ("aecms_kp_bool", ["solve", "--method", "aecms", "--option", "aecms.kp=true"], "kp"),
+    (
+        "plot_unknown_format",
+        ["solve", "--method", "battery_only", "--plot", "{d}/new/r.xyz"],
+        "no figure format",
+    ),
+    (
+        "json_into_proc",
+        ["solve", "--method", "battery_only", "--csv", "/proc/x.csv"],
+        "--csv: cannot write into '/proc'",
+    ),
+    (
+        "scenario_dev_zero",
+        ["solve", "--method", "battery_only", "--scenario", "/dev/zero"],
+        "larger than 256 MiB",
+    ),
+    (
+        "vehicle_dev_zero",
+        ["solve", "--method", "battery_only", "--set", "vehicle=/dev/zero"],
+        "larger than 256 MiB",
+    ),
+    (
+        "deep_nesting",
+        [
+            "solve",
+            "--method",
+            "battery_only",
+            "--set",
+            "soc_batt_initial=" + "[" * 3000 + "]" * 3000,
+        ],
+        "soc_batt_initial",
+    ),
+    ("empty_method_list", ["compare", "--methods", ","], "no method name given"),
+    (
+        "sweep_workers_1e5",
+        ["sweep", "--methods", "aecms", "--out", "{d}/w.csv", "--workers", "100000"],
+        "valid is 1 to 256",
+    ),
+    (
+        "scenario_name_list",
+        ["solve", "--method", "battery_only", "--scenario", "{name_list.toml}"],
+        "scenario key 'name'",
+    ),
+    (
+        "scenario_not_utf8",
+        ["solve", "--method", "battery_only", "--scenario", "{latin1.toml}"],
+        "not a UTF-8 text file",
+    ),
 ]
 
 
@@ -123,8 +296,9 @@ def _expand(arg: str, d: Path) -> str:
     m = re.fullmatch(r"\{([^}:]+\.(?:csv|gpx))(?::(\w+))?\}", arg)
     if m:
         return scenario_file(d, m.group(1), m.group(2) or "time")
-    return re.sub(r"\{([^}]+)\}", lambda g: str(d) if g.group(1) == "d" else str(d / g.group(1)),
-                  arg)
+    return re.sub(
+        r"\{([^}]+)\}", lambda g: str(d) if g.group(1) == "d" else str(d / g.group(1)), arg
+    )
 
 
 @pytest.mark.parametrize("case, argv, message", CASES, ids=[c[0] for c in CASES])
@@ -171,6 +345,20 @@ def test_the_same_inputs_raise_emsopt_errors_through_the_api(files):
     raises(lambda: read_gpx(files / "ele_nan.gpx"), "elevation")
     raises(lambda: read_gpx(files / "lat_148.gpx"), "latitude")
     raises(lambda: parse_seeds("0:1000,5:3000000"), "family seeds")
+    prob = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    raises(lambda: emsopt.solve(prob, ["aecms"]), "method name")
+    raises(lambda: emsopt.compare(prob, []), "empty list")
+    raises(lambda: emsopt.load_scenario("car-udds", {5: 1}), "str keys")
+    raises(lambda: emsopt.load_scenario("car-udds", "laps=2"), "dict")
+    raises(lambda: from_cycle(["a", "b"], [0, 1]), "list of numbers")
+    raises(lambda: from_cycle([0, 1, 2], [0, 1, 0], elevation_m=[0, 1]), "2 elevations")
+    raises(lambda: from_cycle([0, 1, 2], [0, 1, 0], grade=[0, 0]), "2 grades")
+    raises(lambda: read_csv(None), "file path")
+    raises(lambda: read_gpx(None), "file path")
+    raises(lambda: emsopt.PowerSplitProblem(stages=prob.stages, powertrain=prob.powertrain,
+                                            soc_batt_window=(0.1,)), "soc_batt_window")  # fmt: skip
+    raises(lambda: emsopt.readers.smooth_elevation(np.array([0.0, 1e6]), np.zeros(2), 1e-6),
+           "smoothing_m")  # fmt: skip
     route = read_csv(files / "bom.csv")  # a byte-order mark is accepted
     assert route.length_m == pytest.approx(10.0)
     with pytest.raises(EmsoptError, match="stages"):  # a route lasting 1e8 s in 1 ms stages

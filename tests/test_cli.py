@@ -16,11 +16,12 @@ def run(argv, capsys):
     return code, out.out, out.err
 
 
-def test_compare_default_scenario_writes_table_csv_json_png(tmp_path, capsys):
+def _check_compare_writes_table_csv_json_png(args, name, tmp_path, capsys):
     js = tmp_path / "r.json"
-    code, out, err = run(["compare", "--out", str(tmp_path / "o"), "--json", str(js)], capsys)
+    code, out, err = run(["compare", *args, "--out", str(tmp_path / "o"), "--json", str(js)],
+                         capsys)  # fmt: skip
     assert code == 0, err
-    assert "bus-vecto-urban" in out
+    assert name in out
     assert "battery_only_no_regen" in out and "battery_only " in out
     data = json.loads(js.read_text())
     from emsopt.methods import method_names
@@ -34,6 +35,18 @@ def test_compare_default_scenario_writes_table_csv_json_png(tmp_path, capsys):
         assert d["gap_pct"] is not None and d["gap_pct"] >= -1e-4
     for name in ("comparison.csv", "comparison.json", "comparison.png"):
         assert (tmp_path / "o" / name).stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_compare_default_scenario_writes_table_csv_json_png(tmp_path, capsys):
+    """The README's main job: every method on the default scenario (bus-vecto-urban)."""
+    _check_compare_writes_table_csv_json_png([], "bus-vecto-urban", tmp_path, capsys)
+
+
+def test_compare_every_method_writes_table_csv_json_png(tmp_path, capsys):
+    """The same on one lap of bus-sort2 (the default run; the default scenario is slow)."""
+    _check_compare_writes_table_csv_json_png(["--scenario", "bus-sort2", "--set", "route.laps=1"],
+                                             "bus-sort2", tmp_path, capsys)  # fmt: skip
 
 
 def test_compare_sweep_thesis_layout(tmp_path, capsys):

@@ -1,7 +1,7 @@
 """No behaviour change (issue 14): every registered method with its defaults on every bundled
 scenario gives the objective recorded by benchmarks/reference_objectives.py before the
 refactoring, to 1e-9 relative (or the same error). The quick methods run in the default test
-run; the long ones (more than 2 s in the reference run) are marked slow (pytest -m slow)."""
+run; the long ones (more than 1 s in the reference run) are marked slow (pytest -m slow)."""
 
 import json
 import warnings
@@ -16,10 +16,9 @@ REFERENCE = Path(__file__).resolve().parent.parent / "benchmarks" / "reference_o
 TABLE = json.loads(REFERENCE.read_text())["objectives"]
 CASES = [
     pytest.param(scenario, method, row, id=f"{scenario}-{method}",
-                 marks=[pytest.mark.slow] if row["time_s"] > 2.0 else [])
+                 marks=[pytest.mark.slow] if row["time_s"] > 1.0 else [])
     for scenario, rows in TABLE.items() for method, row in rows.items()
 ]  # fmt: skip
-
 
 
 def _problem(scenario):

@@ -52,6 +52,8 @@ def register(name, build, *, knows, description, options=None, formulation=""):
 def get_method(name: str) -> MethodSpec:
     """The spec of a registered method."""
     _load_builtin()
+    if not isinstance(name, str):
+        raise InvalidParameterError(f"method: expected a method name (a str), got {name!r}")
     try:
         return _REGISTRY[name]
     except KeyError:

@@ -631,7 +631,9 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
     as E rises, and F never rises with P_sc). This also charges what time-sharing costs the
     SC, whose loss the relaxation pays at the mean power of a stage (2b')."""
     if coordinate not in ("sc", "internal"):
-        raise ValueError(f"joint_envelope: coordinate must be 'sc' or 'internal', not {coordinate!r}")
+        raise ValueError(
+            f"joint_envelope: coordinate must be 'sc' or 'internal', not {coordinate!r}"
+        )
     key = ("joint_envelope", samples, eps_w, float(upper_bound_J), coordinate)
     if key in problem.cache:
         return problem.cache[key]

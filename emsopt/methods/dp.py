@@ -587,12 +587,20 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
             f"dp: battery_model={battery_model!r}; valid: 'nominal' (1-D DP along a nominal "
             "battery SoC, iterated) or '2d' (DP over battery SoC and SC energy, short routes)"
         )
+    for name, flag in (("store_maps", store_maps), ("progress", progress)):
+        if not isinstance(flag, (bool, np.bool_)):
+            raise InvalidParameterError(f"dp: {name}={flag!r}; valid: true or false")
     grid = SCGrid(problem, grid_points)
-    iterations = integer("dp: max_iterations", max_iterations, minimum=1)
+    iterations = integer("dp: max_iterations", max_iterations, minimum=1, maximum=100)
     if battery_model == "2d":
+        from ..limits import MAX_DP_CELLS, check_size
         from . import dp2d
 
-        return dp2d.build(problem, grid, integer("dp: soc_points", soc_points, minimum=2),
+        soc_points = integer("dp: soc_points", soc_points, minimum=2)
+        check_size("dp: soc_points", soc_points * grid.points * (problem.n + 1), MAX_DP_CELLS,
+                   "DP cells", f"{soc_points:,} SoC x {grid.points:,} SC points x "
+                   f"{problem.n + 1:,} stages; give fewer points")  # fmt: skip
+        return dp2d.build(problem, grid, soc_points,
                           progress=progress)  # fmt: skip
     rtol = float(rtol)
     if not (rtol >= 0.0 and math.isfinite(rtol)):

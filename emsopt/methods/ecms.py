@@ -32,6 +32,7 @@ from .aecms import feasible_interval, minimise_hamiltonian
 
 SHORTFALL = COL["shortfall"]
 MAX_FACTOR_RATIO = 1e6  # the bracket's largest factor, relative to the first guess
+MAX_SHOTS = 1000  # closed-loop runs at most per phase of the shooting (an option's upper limit)
 ARCS = ("reset", "none")
 
 
@@ -116,15 +117,19 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots, sca
     if not isinstance(blend, bool):
         raise InvalidParameterError(f"ecms: blend={blend!r}; valid: True or False")
     reset = arcs == "reset"
-    shots = integer("ecms: max_shots", max_shots, minimum=4)
-    search_shots = integer("ecms: search_shots", search_shots, minimum=0)
-    scan_shots = integer("ecms: scan_shots", scan_shots, minimum=0)
+    # each shot is a closed-loop run of the route: at most MAX_SHOTS per phase
+    shots = integer("ecms: max_shots", max_shots, minimum=4, maximum=MAX_SHOTS)
+    search_shots = integer("ecms: search_shots", search_shots, minimum=0, maximum=MAX_SHOTS)
+    scan_shots = integer("ecms: scan_shots", scan_shots, minimum=0, maximum=MAX_SHOTS)
     if scan_shots == 1:
         raise InvalidParameterError("ecms: scan_shots=1; valid: 0 (no scan) or at least 2")
     if s0 is not None and not (isinstance(s0, int | float) and math.isfinite(s0) and s0 > 0):
         raise InvalidParameterError(f"ecms: s0={s0!r}; valid is a finite factor > 0 (or None)")
-    if not (isinstance(tolerance, int | float) and 0 < tolerance < 1):
-        raise InvalidParameterError(f"ecms: tolerance={tolerance!r}; valid is 0 < tolerance < 1")
+    if not (isinstance(tolerance, int | float) and not isinstance(tolerance, bool)
+            and 1e-12 <= tolerance < 1):  # fmt: skip
+        raise InvalidParameterError(
+            f"ecms: tolerance={tolerance!r}; valid is 1e-12 <= tolerance < 1"
+        )
     guess = dual_guess(problem) if s0 is None else float(s0)
     if guess is not None and not (math.isfinite(guess) and guess > 0):
         guess = None  # a degenerate dual (no SC use at all): start from 1.0
@@ -194,6 +199,7 @@ def _shoot(problem, dynamic, reset, guess, profile, shots, tolerance, search_sho
         if status != "ok" and prof is profile:
             misses_seen.append((s, above))
         return status == "ok", above, status
+
     # bracket: lo misses the terminal condition (SC energy too cheap), hi meets it; the step
     # from the first guess grows (2 %, 4 %, 8 %, ...), so a good guess gives a narrow bracket
     ok, _, status = run(guess)
@@ -301,6 +307,7 @@ def _shoot(problem, dynamic, reset, guess, profile, shots, tolerance, search_sho
         # a bisection on k finds the switch nearest the miss that still meets
         stage = np.arange(st.n)
         for first, then in ((hi, lo), (lo, hi)):
+
             def prof_at(k_sw, first=first, then=then):
                 return profile * np.where(stage < k_sw, first, then)
 

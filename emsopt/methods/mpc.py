@@ -246,8 +246,10 @@ def build(problem, *, horizon, variant, prediction, prediction_error, seed,
         raise InvalidParameterError(
             f"mpc: prediction={prediction!r}; valid: {', '.join(PREDICTIONS)}"
         )
+    from ..limits import MAX_STAGES
+
     return MPCPolicy(
-        integer("mpc: horizon", horizon, minimum=1), variant, prediction,
+        integer("mpc: horizon", horizon, minimum=1, maximum=MAX_STAGES), variant, prediction,
         fraction("mpc: prediction_error", prediction_error, low=-0.9, high=1.0),
         integer("mpc: seed", seed, minimum=0),
         integer("mpc: program_stages", program_stages, minimum=2),
