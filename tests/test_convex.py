@@ -268,7 +268,7 @@ def test_the_internal_power_envelope_charges_time_sharing_through_a_poor_low_pow
             return rows[:0], a[:0], b[:0]
         return rows, a, b
 
-    monkeypatch.setattr(convex, "joint_envelope", no_internal)
+    monkeypatch.setattr(convex.relaxation, "joint_envelope", no_internal)  # where it is called
     plain = convex.lower_bound(random_problem(86))
     assert lb > plain + 100.0  # J
     for method in ("dp", "nlp"):

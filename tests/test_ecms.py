@@ -122,3 +122,21 @@ def test_compiled_hamiltonian_and_costate_derivative_match_casadi(bus, soc, frac
 
 
 _cache = {}
+
+
+def test_the_shooting_is_a_function_whose_objective_the_plant_reproduces(lap):
+    """ecms._shoot (issue 14: the shooting loop as a tested function of its own): for a costate
+    model and a first guess it returns the factor, the profile and the objective of its best
+    closed-loop run; the policy built from them, run through simulate(), gives that objective
+    and meets the terminal condition."""
+    from emsopt.methods.ecms import ECMSPolicy, _shoot
+
+    for dynamic in (False, True):
+        run = _shoot(lap, dynamic, True, 1.0, np.ones(lap.n), 40, 1e-3, 16, 48, True)
+        policy = ECMSPolicy(run["s0"], dynamic, True, run["profile"])
+        r = simulate(lap, policy, method="ecms")
+        assert r.feasible and lap.terminal_ok(r.e_sc[-1])
+        assert r.objective_J == pytest.approx(run["objective_J"], rel=1e-12)
+        assert run["smallest_meeting_s0"] > 0 and run["shots"] > 10
+        if run["blend"] is not None:
+            assert 0 <= run["blend"]["stage"] <= lap.n

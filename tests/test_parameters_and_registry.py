@@ -129,3 +129,57 @@ def test_every_option_of_every_method_is_documented():
         assert spec.description, name
         for option, (_, doc) in spec.options.items():
             assert isinstance(doc, str) and len(doc) > 10, f"{name}.{option}: no documentation"
+
+
+def test_register_refuses_a_taken_name_and_malformed_options():
+    """Issue 14: register() silently replaced a method of the same name."""
+    from emsopt.methods import _REGISTRY, register
+
+    spec = get_method("battery_only")
+    with pytest.raises(InvalidParameterError, match="already registered"):
+        register("battery_only", spec.build, knows="causal", description="x")
+    for bad, match in ((dict(name="has space"), "identifier"),
+                       (dict(options={"k": 1}), "must be \\(default, doc\\)")):  # fmt: skip
+        kwargs = {"name": "fresh_name_for_test", "options": None, **bad}
+        with pytest.raises(InvalidParameterError, match=match):
+            register(kwargs.pop("name"), spec.build, knows="causal", description="x", **kwargs)
+    try:
+        register("fresh_name_for_test", spec.build, knows="causal", description="once")
+        again = register("fresh_name_for_test", spec.build, knows="causal", description="twice",
+                         replace=True)  # fmt: skip
+        assert get_method("fresh_name_for_test") is again
+    finally:
+        _REGISTRY.pop("fresh_name_for_test", None)
+
+
+def test_plug_ins_are_found_through_their_entry_point_group(monkeypatch):
+    """A plug-in package declares a module under the entry-point group emsopt.methods; its
+    import registers its methods. A broken plug-in is reported and left out."""
+    import emsopt.methods as registry
+
+    loaded = []
+
+    class EP:
+        def __init__(self, name, fn):
+            self.name, self.value, self._fn = name, f"plugin_{name}:x", fn
+
+        def load(self):
+            return self._fn()
+
+    def good():
+        loaded.append("good")
+
+    def broken():
+        raise ImportError("no module named plugin_broken")
+
+    def fake_entry_points(group):
+        assert group == "emsopt.methods"
+        return [EP("good", good), EP("broken", broken)]
+
+    monkeypatch.setattr("importlib.metadata.entry_points", fake_entry_points)
+    monkeypatch.setattr(registry, "_PLUGINS_LOADED", False)
+    with pytest.warns(RuntimeWarning, match="plug-in 'broken'.*no module named plugin_broken"):
+        registry._load_plugins()
+    assert loaded == ["good"]
+    registry._load_plugins()  # once per process
+    assert loaded == ["good"]

@@ -17,12 +17,25 @@ KNOWS = ("causal", "lookahead", "route")
 
 @dataclass(frozen=True)
 class MethodSpec:
+    """A registered method.
+
+    Attributes:
+        name: the short name users give (``solve(problem, name)``, ``--method name``).
+        build: ``build(problem, **options) -> Plan | Policy``, called with every option
+            resolved (defaults filled in).
+        knows: what the method knows of the route: "causal" (the present only),
+            "lookahead" (a preview of some stages) or "route" (all of it).
+        description: one line for ``emsopt methods`` and the comparison's tables.
+        options: option name -> (default, doc); unknown options are refused.
+        formulation: the method's page in ``formulations/`` ("" for a plug-in without one).
+    """
+
     name: str
-    build: Callable
+    build: Callable[..., object]
     knows: str
     description: str
-    options: dict = field(default_factory=dict)  # name -> (default, doc)
-    formulation: str = ""  # page in formulations/
+    options: dict[str, tuple[object, str]] = field(default_factory=dict)
+    formulation: str = ""
 
     def resolve_options(self, options: dict) -> dict:
         """Defaults updated by ``options``; an unknown key raises."""
@@ -40,10 +53,29 @@ class MethodSpec:
 _REGISTRY: dict[str, MethodSpec] = {}
 
 
-def register(name, build, *, knows, description, options=None, formulation=""):
-    """Register a method (also usable from outside the package)."""
+def register(name: str, build: Callable[..., object], *, knows: str, description: str,
+             options: dict | None = None, formulation: str = "",
+             replace: bool = False) -> MethodSpec:  # fmt: skip
+    """Register a method (also usable from outside the package; a plug-in package declares the
+    module that calls it under the entry-point group ``emsopt.methods``, so that it is found
+    wherever emsopt runs, Dask workers included). A name already taken is refused unless
+    ``replace`` (a notebook cell run again)."""
+    if not isinstance(name, str) or not name.isidentifier():
+        raise InvalidParameterError(f"method name {name!r}: valid is an identifier (letters, "
+                                    "digits, underscores)")  # fmt: skip
     if knows not in KNOWS:
         raise InvalidParameterError(f"method '{name}': knows={knows!r}, valid: {', '.join(KNOWS)}")
+    if name in _REGISTRY and not replace:
+        old = _REGISTRY[name].build
+        raise InvalidParameterError(
+            f"method '{name}' is already registered (by {getattr(old, '__module__', '?')}); "
+            "choose another name, or register(..., replace=True) to replace it"
+        )
+    for opt, entry in dict(options or {}).items():
+        if not (isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[1], str)):
+            raise InvalidParameterError(
+                f"method '{name}': option '{opt}' must be (default, doc), got {entry!r}"
+            )
     spec = MethodSpec(name, build, knows, description, dict(options or {}), formulation)
     _REGISTRY[name] = spec
     return spec
@@ -68,7 +100,30 @@ def method_names() -> list[str]:
     return list(_REGISTRY)
 
 
+_PLUGINS_LOADED = False
+
+
+def _load_plugins() -> None:
+    """Import the plug-ins declared under the entry-point group ``emsopt.methods`` (each
+    registers its methods on import), once per process. A plug-in that fails to import is
+    reported with a warning and left out; the built-in methods never depend on it."""
+    global _PLUGINS_LOADED
+    if _PLUGINS_LOADED:
+        return
+    _PLUGINS_LOADED = True
+    import warnings
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="emsopt.methods"):
+        try:
+            ep.load()
+        except Exception as exc:  # a broken plug-in must not break emsopt
+            warnings.warn(f"emsopt: the method plug-in '{ep.name}' ({ep.value}) failed to "
+                          f"load: {type(exc).__name__}: {exc}", RuntimeWarning, stacklevel=2)  # fmt: skip
+
+
 def _load_builtin():
+    _load_plugins_after = not _PLUGINS_LOADED
     from . import (  # noqa: F401  (register on import)
         aecms,
         baselines,
@@ -81,3 +136,6 @@ def _load_builtin():
         nlp,
         power_filter,
     )
+
+    if _load_plugins_after:
+        _load_plugins()

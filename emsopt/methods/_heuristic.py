@@ -6,9 +6,8 @@
   would enforce anyway).
 * :func:`sc_target_energy`: the SC energy a policy steers to, from an option or from the
   problem's terminal condition, with a clear error outside the SC window.
-* :class:`KernelPolicy`: a Policy whose decision is one compiled function of
-  (k, SoC_B, E_sc, *arrays and constants prepared in reset), so that a decision costs a few
-  microseconds.
+* the policies they return are :class:`~emsopt.methods.policies.KernelPolicy` (one compiled
+  decision function per stage).
 """
 
 from __future__ import annotations
@@ -18,7 +17,6 @@ from numba import njit
 
 from ..errors import InvalidParameterError
 from ..physics import battery_power_limits, battery_stage_limits, sc_bus_request, sc_stage_limits
-from ..policy import PlantState, Policy
 
 
 @njit(cache=True)
@@ -99,21 +97,3 @@ def horizon_option(method: str, name: str, value) -> int:
             "(a horizon longer than the route is clipped to it)"
         )
     return int(value)
-
-
-class KernelPolicy(Policy):
-    """A Policy whose decide() is ``self._kernel(k, soc, e, *self._args)``, a numba function
-    and its arguments, both set by the subclass's reset()."""
-
-    def __init__(self):
-        super().__init__()
-        self._kernel = None
-        self._args: tuple = ()
-
-    def decide(self, k: int, state: PlantState) -> float:
-        return self._kernel(k, state.soc_batt, state.e_sc, *self._args)
-
-    def warm_up(self, problem) -> None:
-        """One decision outside the clock, so that loading the compiled code is not counted
-        as the first stage's decision time."""
-        self._kernel(0, problem.soc_batt_initial, problem.e_sc_initial, *self._args)

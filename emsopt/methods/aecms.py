@@ -33,7 +33,8 @@ from ..physics import (
     sc_stage_limits,
 )
 from . import register
-from ._heuristic import KernelPolicy, sc_target_energy, trip_end
+from ._heuristic import sc_target_energy, trip_end
+from .policies import KernelPolicy
 
 GRID = 48  # bracketing points (plus the converter's breakpoints)
 GOLDEN = 0.6180339887498949

@@ -27,8 +27,8 @@ from .._validate import integer
 from ..errors import InvalidParameterError, SolverError
 from ..physics import COL, NCOL, objective_j, plant_step, sc_internal_power, sc_internal_power_de
 from . import register
-from ._heuristic import KernelPolicy
 from .aecms import feasible_interval, minimise_hamiltonian
+from .policies import KernelPolicy
 
 SHORTFALL = COL["shortfall"]
 MAX_FACTOR_RATIO = 1e6  # the bracket's largest factor, relative to the first guess

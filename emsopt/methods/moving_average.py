@@ -28,12 +28,12 @@ from ..errors import UnknownNameError
 from ..physics import sc_internal_from_terminal
 from . import register
 from ._heuristic import (
-    KernelPolicy,
     battery_current_power_limits,
     horizon_option,
     internal_power_request,
     sc_target_energy,
 )
+from .policies import KernelPolicy
 
 #: Thesis table 3.5, in its order: (battery power, SC recharge, total route) horizons in stages.
 PRESETS = {

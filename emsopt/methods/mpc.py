@@ -9,7 +9,7 @@ the horizon is padded with stages of zero demand and a microsecond's duration.
 
 Two variants:
 
-* ``variant="cone"``: the relaxation of ``convex`` (emsopt/methods/convex.py) over the horizon,
+* ``variant="cone"``: the relaxation of ``convex`` (emsopt/methods/convex/relaxation.py) over the horizon,
   with the battery's R / Voc^2 at the measured SoC, solved by Clarabel;
 * ``variant="qp"``: a QP approximation for OSQP: SC energy linear in the converter's bus power
   (a charge and a discharge efficiency of the converter map at a quarter of its rating),

@@ -27,7 +27,8 @@ from numba import njit
 from .._validate import fraction, integer, positive
 from ..physics import sc_internal_from_terminal
 from . import register
-from ._heuristic import KernelPolicy, internal_power_request, sc_target_energy, trip_end
+from ._heuristic import internal_power_request, sc_target_energy, trip_end
+from .policies import KernelPolicy
 
 
 def low_pass(p_d, dt, tau_s: float, initial: float) -> np.ndarray:

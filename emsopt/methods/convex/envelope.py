@@ -1,0 +1,247 @@
+"""The joint envelope of battery and converter per stage (formulations/convex.md 2b, 2b'),
+compiled with numba."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ...physics import _source_current, converter_bus_power, converter_sc_power
+from .band import battery_kappa, battery_power_max, soc_band
+from .majorants import converter_curvature
+
+# every joint-envelope line lies this far below what it must [W]: lines through the very
+# points where other constraints bind made Clarabel stall at reduced accuracy
+# (formulations/convex.md 2b has the figures)
+ENVELOPE_OFFSET_W = 1e-3
+
+
+@njit(cache=True)
+def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kappa, eps, out_a,
+                    out_b, start):  # fmt: skip
+    """One stage's lines (written from ``start``; returns the next free index) of a convex
+    minorant of F(x) = f(max(p_d - g(x), floor)) over the SC terminal power x, with
+    f(P) = 2 P / (1 + sqrt(1 - 4 kappa P)) the battery's chemical power for terminal power P
+    at the least R / Voc^2 of the stage's SoC band: the lower hull of F on the samples x plus
+    ``x_extra`` (the floor's kink, where the battery power is p_extra = floor, and the point
+    where it reaches p_cut, the most the battery can deliver), thinned to the hull's own lines
+    while every hull vertex stays within ``eps`` [W], lowered by what F can dip below a chord
+    between two samples: F'' = f'' g'^2 - f' g'' <= f''(P_left) max g'^2 + f'(P_left)
+    max(-g'', 0) =: M, so F >= chord - M h^2 / 8 (exact bounds: f' and f'' rise with P, P
+    falls with x; g' and g'' from converter_curvature). Samples where the battery would deliver
+    more than p_cut are left out (no plant trajectory goes there). Where M is large or infinite
+    (the battery's root at the range's end) F >= F(x_right) on the interval (F never rises with
+    x) bounds the shortfall instead."""
+    m = x.size
+    ne = x_extra.size
+    xs = np.empty(m + ne)
+    fs = np.empty(m + ne)
+    ps = np.empty(m + ne)
+    n = 0
+    i = 0
+    j = 0
+    while i < m or j < ne:
+        if j < ne and (i >= m or x_extra[j] <= x[i]):
+            xi, pi = x_extra[j], p_extra[j]
+            j += 1
+        else:
+            xi, pi = x[i], p_d - g[i]
+            i += 1
+        pb = max(pi, floor)
+        if pb > p_cut or (n > 0 and xi <= xs[n - 1]):
+            continue
+        xs[n] = xi
+        # f(pb): the plant's source current at unit voltage and resistance kappa (p_cut <=
+        # 1 / (4 kappa) keeps its root real; it takes a rounding-negative one as 0)
+        fs[n] = _source_current(pb, 1.0, kappa)
+        ps[n] = pi
+        n += 1
+    if n == 0:  # no sample the battery can serve: no line (the problem's own check refuses it)
+        return start
+    # lower convex hull (monotone chain)
+    hull = np.empty(n, dtype=np.int64)
+    h = 0
+    for i in range(n):
+        while h >= 2:
+            i0, i1 = hull[h - 2], hull[h - 1]
+            if (fs[i1] - fs[i0]) * (xs[i] - xs[i0]) >= (fs[i] - fs[i0]) * (xs[i1] - xs[i0]):
+                h -= 1
+            else:
+                break
+        hull[h] = i
+        h += 1
+    if h == 1:  # a single feasible sample: a flat line through it
+        out_a[start] = 0.0
+        out_b[start] = fs[hull[0]] - ENVELOPE_OFFSET_W
+        return start + 1
+    # how far F can lie below its chord on each sample interval
+    need = np.zeros(n - 1)
+    for v in range(n - 1):
+        if ps[v] <= floor:  # on the floor for the whole interval: F is constant there
+            continue
+        # every sample interval the pair spans (one, unless rounding dropped a sample)
+        j0 = min(max(np.searchsorted(x, xs[v], side="right") - 1, 0), m - 2)
+        j1 = min(max(np.searchsorted(x, xs[v + 1], side="left") - 1, j0), m - 2)
+        down = 0.0
+        slope = 0.0
+        for jj in range(j0, j1 + 1):
+            down = max(down, g2_down[jj])
+            slope = max(slope, g1[jj])
+        d = 1.0 - 4.0 * kappa * ps[v]
+        if d <= 1e-12:  # the battery's root at the interval's end: f'' is unbounded there
+            need[v] = np.inf
+            continue
+        curv = 2.0 * kappa / d**1.5 * slope * slope + down / d**0.5
+        hv = xs[v + 1] - xs[v]
+        need[v] = curv * hv * hv / 8.0
+    # thin: keep a subset of the hull's segments whose maximum is within eps of the hull
+    nseg = h - 1
+    i = 0
+    k = start
+    while True:
+        v0, v1 = hull[i], hull[i + 1]
+        a = (fs[v1] - fs[v0]) / (xs[v1] - xs[v0])
+        out_a[k] = a
+        out_b[k] = fs[v0] - a * xs[v0]
+        k += 1
+        if i >= nseg - 1:
+            break
+        best = i + 1
+        j = i + 2
+        while j < nseg:
+            w0, w1 = hull[j], hull[j + 1]
+            aj = (fs[w1] - fs[w0]) / (xs[w1] - xs[w0])
+            bj = fs[w0] - aj * xs[w0]
+            # the hull less max(L_i, L_j) is convex on each side of the lines' crossing x*
+            # and 0 at the two segments' own vertices: its largest value is at x*
+            if aj <= a:
+                break
+            xc = (out_b[k - 1] - bj) / (aj - a)
+            found = False
+            hc = 0.0
+            for v in range(i, j + 1):  # the hull's value at x* (on one of segments i..j)
+                x0, x1 = xs[hull[v]], xs[hull[v + 1]]
+                if x0 <= xc <= x1:
+                    hc = fs[hull[v]] + (fs[hull[v + 1]] - fs[hull[v]]) * (xc - x0) / (x1 - x0)
+                    found = True
+                    break
+            if not found:
+                break
+            if hc - (a * xc + out_b[k - 1]) > eps:
+                break
+            best = j
+            j += 1
+        i = best
+    # a line L below the samples: on interval v, F - L >= (chord - L) - need_v, and chord - L
+    # is linear, so at least its smaller end value; also F >= F(x_v+1) there (F never rises
+    # with x: P_B falls), so F - L >= F(x_v+1) - max(L(x_v), L(x_v+1)). L is lowered by the
+    # smaller of the two shortfalls (each argument alone is valid), finite even where the
+    # curvature is not (the battery's root at the interval's end)
+    for q in range(start, k):
+        a, b0 = out_a[q], out_b[q]
+        margin = 0.0
+        for v in range(n - 1):
+            if need[v] > 0.0:
+                gap = min(fs[v] - (a * xs[v] + b0), fs[v + 1] - (a * xs[v + 1] + b0))
+                flat = max(a * xs[v], a * xs[v + 1]) + b0 - fs[v + 1]
+                short = min(need[v] - gap, flat)
+                if short > margin:
+                    margin = short
+        out_b[q] = b0 - margin - ENVELOPE_OFFSET_W
+    return k
+
+
+def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
+                   upper_bound_J: float = np.inf, coordinate: str = "sc"):  # fmt: skip
+    """Per-stage lines (rows, a [-], b [W]) with P_chem,k >= a P_sc,k + b for every plant
+    trajectory with objective <= upper_bound_J: the battery's chemical power as a function of
+    the SC terminal power through the converter's exact map and the battery's loss at the least
+    R / Voc^2 over the stage's SoC band (soc_band; the whole window where upper_bound_J is
+    infinite), convexified per stage. It charges the relaxation for what mixing operating
+    points costs the battery, where the converter's hull alone lets the relaxation time-share
+    along chords for free (formulations/convex.md sections 2b, 2c). Cached per problem.
+
+    ``coordinate="internal"``: the lines are in the SC internal power instead, P_chem,k >=
+    a P_int,k + b, with the SC's own loss taken at the largest energy the SC can hold,
+    P_sc = P_int - (R C / 2 E_hi) P_int^2 >= the plant's P_sc at any E <= E_hi (the loss falls
+    as E rises, and F never rises with P_sc). This also charges what time-sharing costs the
+    SC, whose loss the relaxation pays at the mean power of a stage (2b')."""
+    if coordinate not in ("sc", "internal"):
+        raise ValueError(
+            f"joint_envelope: coordinate must be 'sc' or 'internal', not {coordinate!r}"
+        )
+    key = ("joint_envelope", samples, eps_w, float(upper_bound_J), coordinate)
+    if key in problem.cache:
+        return problem.cache[key]
+    bat, st = problem.battery, problem.stages
+    conv = problem.powertrain.converter
+    p_bp, eta, rated = conv.kernel_args()
+    lo = converter_sc_power(-rated, p_bp, eta)
+    hi = converter_sc_power(rated, p_bp, eta)
+    s_lo, s_hi = soc_band(problem, upper_bound_J)  # cached per problem and upper bound
+    kappas = np.array([battery_kappa(bat, a, b)[0] for a, b in zip(s_lo, s_hi)])
+    socs = np.unique(np.concatenate((np.linspace(bat.soc_min, bat.soc_max, 201),
+                                     bat.soc_breakpoints)))  # fmt: skip
+    socs = socs[(socs >= bat.soc_min) & (socs <= bat.soc_max)]
+    # the least battery power the plant allows anywhere in the window (charge limit)
+    floor = float(np.min(-bat.max_charge_current_a * bat.ocv(socs)
+                         - bat.resistance(socs) * bat.max_charge_current_a**2))  # fmt: skip
+    # and the most it can deliver on the stage's band (current limit or the root's end)
+    pb_max = np.array([battery_power_max(bat, a, b) for a, b in zip(s_lo, s_hi)])
+    knots = np.concatenate((p_bp / eta, -p_bp * eta, [0.0]))
+    if coordinate == "internal":
+        sc = problem.supercapacitor
+        e_hi = max(sc.energy_upper_j, problem.e_sc_initial) * (1.0 + 1e-12)
+        a_sc = sc.esr_ohm * sc.capacitance_f / (2.0 * e_hi)  # P_sc = h(P_int) = P_int - a P_int^2
+        hi = min(hi, 0.25 / a_sc)  # the most P_sc the SC has at any E <= E_hi (P_int = 1 / 2a)
+    knots = knots[(knots >= lo) & (knots <= hi)]
+    if coordinate == "sc":
+        x = np.unique(np.concatenate((np.linspace(lo, hi, samples), knots)))
+        x_sc = x
+        to_coord = None
+    else:
+        # P_int = h^-1(P_sc) on h's rising branch; the knots' P_sc exact, so no sample
+        # interval straddles a kink of the map
+        def to_coord(v):
+            return 2.0 * v / (1.0 + np.sqrt(np.maximum(1.0 - 4.0 * a_sc * v, 0.0)))
+
+        p_lo, p_hi = to_coord(lo), to_coord(hi)
+        x = np.linspace(p_lo, p_hi, samples)
+        x_sc = np.minimum(x - a_sc * x * x, hi)
+        both = np.concatenate((x, to_coord(knots)))
+        both_sc = np.concatenate((x_sc, knots))
+        x, first = np.unique(both, return_index=True)
+        x_sc = both_sc[first]
+    g = np.array([converter_bus_power(v, p_bp, eta) for v in x_sc])
+    _, g2_down, g1 = converter_curvature(x_sc, p_bp, eta)
+    if coordinate == "internal":
+        # G(P_int) = g(h(P_int)): G' = g' h', G'' = g'' h'^2 + g' h'' with h' = 1 - 2 a P_int
+        # (linear: its largest |value| on an interval is at an end) and h'' = -2a, so
+        # -G'' <= max(-g'', 0) max h'^2 + g' 2a and G' <= g' max |h'|
+        hp = np.maximum(np.abs(1.0 - 2.0 * a_sc * x[:-1]), np.abs(1.0 - 2.0 * a_sc * x[1:]))
+        g2_down = g2_down * hp * hp + g1 * 2.0 * a_sc
+        g1 = g1 * hp
+    per = x.size + 2
+    out_a = np.empty(st.n * per)
+    out_b = np.empty(st.n * per)
+    rows = np.empty(st.n * per, dtype=np.int64)
+    k = 0
+    for s_ in range(st.n):
+        # F's kink where the battery reaches its floor, x = P_sc(P_D - floor), and the end of
+        # what the battery can deliver on the band: min(its power limit, its root 1 / 4 kappa)
+        p_cut = min(pb_max[s_], 0.25 / kappas[s_])
+        extra_p = np.array([p_cut, floor])
+        extra_x = np.array([converter_sc_power(min(max(st.P_D[s_] - p, -rated), rated), p_bp,
+                                               eta) for p in extra_p])  # fmt: skip
+        keep = (extra_x > lo) & (extra_x < hi)
+        if to_coord is not None:
+            extra_x = to_coord(extra_x)
+        order = np.argsort(extra_x[keep])
+        k1 = _stage_envelope(x, g, g2_down, g1, st.P_D[s_], extra_x[keep][order],
+                             extra_p[keep][order], floor, p_cut, kappas[s_], eps_w, out_a,
+                             out_b, k)  # fmt: skip
+        rows[k:k1] = s_
+        k = k1
+    out = (rows[:k], out_a[:k], out_b[:k])
+    problem.cache[key] = out
+    return out

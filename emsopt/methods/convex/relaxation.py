@@ -1,0 +1,344 @@
+"""The convex program (cvxpy): the relaxation of the plant over the route or a horizon, its
+certified bound, its plan and its multipliers (formulations/convex.md 1-3)."""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+from ...errors import InfeasibleProblemError, SolverError
+from ...physics import converter_bus_power
+from ..policies import EnergyTrackingPolicy
+from .band import battery_energy_majorant, battery_kappa, soc_band, terminal_energy
+from .envelope import joint_envelope
+from .majorants import converter_majorant
+
+P0 = 1e5  # W: the unit of power inside the program
+E0 = 1e6  # J: the unit of energy inside the program
+GAP_RTOL = 1e-8  # Clarabel's relative gap tolerance, taken off the primal value
+INACCURATE_RTOL = 1e-4  # taken off when the solver reports reduced accuracy only
+# the thinning tolerance [W] of the envelope in the SC internal power (2b'): its lines matter
+# where the converter is poor at low power, and a coarse one keeps the program small (what it
+# costs and saves: BENCHMARKS.md, the convex relaxation, 2026-12-16)
+INTERNAL_EPS_W = 1000.0
+
+
+class Relaxation:
+    """The relaxation of stages ``k0 .. k0 + n - 1`` as a cvxpy problem. With ``parametric`` the
+    demand, brake capacity, stage durations, initial and terminal SC energy are cvxpy
+    Parameters (DPP), so the problem compiles once and is re-solved with new values (mpc)."""
+
+    def __init__(self, problem, n: int, *, parametric: bool = False, terminal: str | None = None,
+                 joint: bool = False, upper_bound_J: float = np.inf):  # fmt: skip
+        import cvxpy as cp
+
+        self.problem = problem
+        self.n = n
+        sc = problem.supercapacitor
+        bat = problem.battery
+        conv = problem.powertrain.converter
+        self.majorant = converter_majorant(conv)
+        pieces, psc_lo, psc_hi, _, _ = self.majorant
+        self.kappa, self.voc_max = battery_kappa(bat, bat.soc_min, bat.soc_max)
+        terminal = problem.terminal_sc if terminal is None else terminal
+
+        def value(name, shape, val=None, nonneg=False):
+            if parametric:
+                return cp.Parameter(shape, name=name, nonneg=nonneg)
+            return val
+
+        # data (scaled)
+        self.P_D = value("P_D", n, nonneg=False)
+        self.cap = value("brake_cap", n, nonneg=True)
+        self.h = value("dt_scaled", n, nonneg=True)  # dt P0 / E0
+        self.e_init = value("e0", (), nonneg=True)
+        self.e_term = value("e_term", (), nonneg=True)
+        self.parametric = parametric
+        if not parametric:
+            st = problem.stages
+            self.P_D = st.P_D[:n] / P0
+            self.cap = st.brake_cap[:n] / P0
+            self.h = st.dt[:n] * P0 / E0
+            self.e_init = problem.e_sc_initial / E0
+            self.e_term = terminal_energy(problem) / E0
+
+        # variables (scaled)
+        self.p_int = cp.Variable(n, name="P_int")
+        self.p_sc = cp.Variable(n, name="P_sc")
+        self.p_cv = cp.Variable(n, name="P_cv")
+        self.brake = cp.Variable(n, name="P_brake", nonneg=True)
+        self.q = cp.Variable(n, name="P_chem")
+        self.e = cp.Variable(n + 1, name="E_sc")
+        e_min, e_max = sc.energy_min_j / E0, sc.energy_upper_j / E0
+        rc = sc.esr_ohm * sc.capacitance_f
+        k_sc = 2.0 * E0 / (rc * P0)  # P_int^2 <= E (P_int - P_sc) k_sc
+        k_i = 2.0 * sc.max_current_a**2 * E0 / (sc.capacitance_f * P0**2)  # P_int^2 <= k_i E
+        # the battery power as a variable, so that the Parameter 1 / (kappa P0) multiplies
+        # no Parameter (P_D) in the battery cone: the program stays DPP
+        p_b = cp.Variable(n, name="P_B")
+        ek = self.e[:-1]
+        z = k_sc * (self.p_int - self.p_sc)
+        # 1 / (kappa P0): a Parameter for mpc, which takes kappa at the measured SoC
+        self.inv_kp = value("inv_kappa_P0", (), nonneg=True)
+        if not parametric:
+            self.inv_kp = 1.0 / (self.kappa * P0)
+        w = self.inv_kp * (self.q - p_b)
+        self.balance = self.e[1:] == ek - cp.multiply(self.h, self.p_int)  # SC energy balance
+        cons = [
+            p_b == self.P_D - self.p_cv + self.brake,
+            self.balance,
+            self.e[0] == self.e_init,
+            # the window at stages 1 .. n-1 (e[0] is fixed; at the end the terminal condition
+            # and the window's bottom: dropping E_N <= E_max relaxes, and keeps an interior)
+            self.e[1:] >= e_min,
+            self.e[1:n] <= e_max,
+            # SC: P_int^2 <= E z  (rotated cone, one per stage, vectorised)
+            cp.SOC(ek + z, cp.vstack([2.0 * self.p_int, ek - z]), axis=0),
+            # SC current limit: P_int^2 <= k_i E
+            cp.SOC(ek + k_i, cp.vstack([2.0 * self.p_int, ek - k_i]), axis=0),
+            self.p_int <= ek * (E0 / (rc * P0)),
+            # converter: P_cv <= g_hat(P_sc), SC-side range, rating
+            self.p_sc >= psc_lo / P0,
+            self.p_sc <= psc_hi / P0,
+            cp.abs(self.p_cv) <= conv.rated_power_w / P0,
+            self.brake <= self.cap,
+        ]
+        self.joint = bool(joint) and not parametric
+        # the largest Voc over each stage's SoC band (2c) in the default program, else the
+        # window's: P_chem = Voc I_B with -I_charge <= I_B <= I_discharge
+        voc_k = np.full(n, self.voc_max)
+        if self.joint:
+            s_lo, s_hi = soc_band(problem, upper_bound_J)  # cached per problem and upper bound
+            voc_k = np.array([battery_kappa(bat, a, b)[1] for a, b in zip(s_lo, s_hi)])[:n]
+        cons += [
+            self.q >= -voc_k * bat.max_charge_current_a / P0,
+            self.q <= voc_k * bat.max_discharge_current_a / P0,
+        ]
+        self.energy_aware = False
+        lines = None if parametric else battery_energy_majorant(bat, problem.soc_batt_initial)
+        if lines is None:
+            # battery: P_B <= P_chem - kappa P_chem^2, i.e. P_chem^2 <= w * 1
+            cons.append(cp.SOC(w + 1.0, cp.vstack([2.0 * self.q, w - 1.0]), axis=0))
+        else:  # (implies the window-wide kappa: M(z) <= 1 / kappa)
+            # the battery's loss through the chemical energy drawn so far (see
+            # battery_energy_majorant): P_chem^2 <= (P_chem - P_B) t, t <= lines(z) / P0
+            a_z, b_z, z_min = lines
+            t0 = float(np.max(b_z)) / P0  # the scale of Voc^2 / R in P0: keeps the cone balanced
+            self.z = cp.Variable(n + 1, name="W_chem")  # MJ drawn since the start
+            t = cp.Variable(n, name="Voc2_over_R_scaled", nonneg=True)  # (Voc^2 / R) / (P0 t0)
+            y = t0 * (self.q - p_b)
+            cons += [
+                self.z[0] == 0.0,
+                self.z[1:] == self.z[:-1] + cp.multiply(self.h, self.q),
+                self.z >= z_min / E0,
+                cp.SOC(y + t, cp.vstack([2.0 * self.q, y - t]), axis=0),
+            ]
+            for a_m, b_m in zip(a_z, b_z):
+                cons.append(t <= (a_m * E0 * self.z[:-1] + b_m) / (P0 * t0))
+            self.energy_aware = True
+        for kind, a_m, c_m in pieces:  # P_cv <= each piece of g_hat (scaled by P0)
+            if kind == "line":
+                cons.append(self.p_cv <= a_m * self.p_sc + c_m / P0)
+                continue
+            # the concave pieces through their inverses, which are convex and well scaled:
+            # P_cv <= b x / (1 + sigma x)  <=>  P_cv / (b - sigma P_cv) <= x, written as
+            # P_cv / b + (sigma / b) u <= x with u >= P_cv^2 / (b - sigma P_cv) (a rotated
+            # cone); P_cv <= (sqrt(b^2 + 4 sigma x) - b) / (2 sigma)  <=>  sigma P_cv^2 + b P_cv
+            # <= x. Both maps are increasing on the converter's range.
+            sig = c_m * P0
+            if kind == "dis":
+                u = cp.Variable(n, name="P_cv_dis_aux")
+                zz = a_m - sig * self.p_cv
+                cons += [
+                    cp.SOC(u + zz, cp.vstack([2.0 * self.p_cv, u - zz]), axis=0),
+                    self.p_cv / a_m + (sig / a_m) * u <= self.p_sc,
+                ]
+            else:
+                cons.append(sig * cp.square(self.p_cv) + a_m * self.p_cv <= self.p_sc)
+        if terminal in ("sustain", "full"):
+            cons.append(self.e[n] >= self.e_term)
+        self.terminal = terminal
+        obj = self.h @ self.q  # chemical energy [MJ]
+        c_i = problem.current_weight
+        if self.joint:  # P_chem >= the per-stage convexified battery-through-converter cost
+            rows, a_j, b_j = joint_envelope(problem, upper_bound_J=upper_bound_J)
+            keep = rows < n
+            rows, a_j, b_j = rows[keep], a_j[keep], b_j[keep]
+            cons.append(self.q[rows] >= cp.multiply(a_j, self.p_sc[rows]) + b_j / P0)
+            # the same in the SC internal power, the SC's loss at its largest energy (2b')
+            rows, a_j, b_j = joint_envelope(problem, eps_w=INTERNAL_EPS_W,
+                                            upper_bound_J=upper_bound_J,
+                                            coordinate="internal")  # fmt: skip
+            keep = rows < n
+            rows, a_j, b_j = rows[keep], a_j[keep], b_j[keep]
+            cons.append(self.q[rows] >= cp.multiply(a_j, self.p_int[rows]) + b_j / P0)
+        if c_i > 0:  # c_I I^2 = c_I (P_chem / Voc)^2 >= c_I (P_chem / Voc_max,k)^2
+            obj = obj + cp.sum(cp.multiply(c_i * P0 / voc_k**2 * self.h, cp.square(self.q)))
+        self.cp_problem = cp.Problem(cp.Minimize(obj), cons)
+
+    def set_data(self, p_d, brake_cap, dt, e0, e_term, kappa):
+        """Values of the parameters (parametric programs): demand, brake capacity and duration
+        of the horizon's stages (arrays of length n; pad with dt = 0 beyond the route's end),
+        initial and terminal SC energy [J], kappa [1/W]."""
+        self.P_D.value = np.asarray(p_d, dtype=float) / P0
+        self.cap.value = np.asarray(brake_cap, dtype=float) / P0
+        self.h.value = np.asarray(dt, dtype=float) * P0 / E0
+        self.e_init.value = max(e0 / E0, 0.0)
+        self.e_term.value = max(e_term / E0, 0.0)
+        self.inv_kp.value = 1.0 / (kappa * P0)
+
+    def solve(self, solver: str = "CLARABEL", **settings):
+        t0 = time.perf_counter()
+        self.solver_name = solver
+        try:
+            self.cp_problem.solve(solver=solver, **settings)
+        except Exception as exc:  # cvxpy.SolverError and solver-specific failures
+            raise SolverError(f"convex: solver {solver} failed: {exc}") from None
+        status = self.cp_problem.status
+        if status in ("infeasible", "infeasible_inaccurate"):
+            raise InfeasibleProblemError(
+                f"convex: solver {solver} reports the relaxation {status}; since every plant "
+                f"trajectory is feasible for it, the problem '{self.problem.name}' itself has no "
+                "feasible trajectory (check the terminal condition, the windows and the limits)"
+            )
+        if status not in ("optimal", "optimal_inaccurate"):
+            raise SolverError(f"convex: solver {solver} returned status '{status}'")
+        return status, time.perf_counter() - t0
+
+    def slack(self):
+        """Largest slack [W] of each relaxed relation at the solution: how far the relaxed
+        system wastes power compared with the plant's equalities."""
+        conv = self.problem.powertrain.converter
+        sc = self.problem.supercapacitor
+        p_int, p_sc, p_cv = (v.value * P0 for v in (self.p_int, self.p_sc, self.p_cv))
+        e = self.e.value[:-1] * E0
+        q = self.q.value * P0
+        p_b = (np.asarray(self.P_D.value if self.parametric else self.P_D)
+               - self.p_cv.value + self.brake.value) * P0  # fmt: skip
+        sc_slack = (
+            p_int - sc.esr_ohm * sc.capacitance_f * p_int**2 / (2.0 * np.maximum(e, 1.0)) - p_sc
+        )
+        p_bp, eta, _ = conv.kernel_args()
+        g = np.array([converter_bus_power(x, p_bp, eta) for x in p_sc])
+        cv_slack = g - p_cv
+        bat_slack = q - self.kappa * q**2 - p_b
+        return {
+            "sc_W": float(np.max(sc_slack)),
+            "converter_W": float(np.max(cv_slack)),
+            "battery_W": float(np.max(bat_slack)),
+            "converter_J": float(
+                np.sum(np.maximum(cv_slack, 0) * self.problem.stages.dt[: self.n])
+            ),
+        }
+
+
+def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
+    """The relaxation's certified lower bound [J] on the objective of every feasible policy
+    (cached per problem); ``joint`` adds the per-stage joint envelope of battery and converter
+    on the SoC band of the trajectories no worse than the plain relaxation's simulated plan
+    (tighter, slower: joint_envelope, soc_band, plan_upper_bound)."""
+    key = ("convex_lower_bound", solver, bool(joint))
+    if key not in problem.cache:
+        j_ub = plan_upper_bound(problem, solver) if joint else np.inf
+        relax = Relaxation(problem, problem.n, joint=joint, upper_bound_J=j_ub)
+        try:
+            relax.solve(solver)
+        except SolverError as exc:
+            if not joint:
+                raise
+            # the relaxation alone solved in the first pass: a weaker bound, still certified
+            warnings.warn(f"convex: the program with the joint envelope failed ({exc}); the "
+                          "bound is the relaxation's alone", RuntimeWarning, stacklevel=2)  # fmt: skip
+            problem.cache[key] = lower_bound(problem, solver, joint=False)
+            problem.cache[("convex_bound_status", solver, True)] = (
+                "fallback (the relaxation alone): "
+                + problem.cache[("convex_bound_status", solver, False)])  # fmt: skip
+            return problem.cache[key]
+        problem.cache[key] = _bound(relax)
+        problem.cache[("convex_bound_status", solver, bool(joint))] = relax.cp_problem.status
+        _remember_dual(problem, relax)
+    return problem.cache[key]
+
+
+def bound_status(problem, solver: str = "CLARABEL", joint: bool = True) -> str | None:
+    """The solver's status of the program whose optimum gave ``lower_bound`` ("optimal",
+    "optimal_inaccurate", or "fallback ..." where the joint program failed); None before the
+    bound was computed for this problem."""
+    return problem.cache.get(("convex_bound_status", solver, bool(joint)))
+
+
+def plan_upper_bound(problem, solver: str = "CLARABEL") -> float:
+    """The simulated objective [J] of the plan of the relaxation without the joint envelope:
+    a feasible plant trajectory, so the optimum is no larger (np.inf when the plan is not
+    feasible). soc_band restricts the joint envelope to trajectories no worse than it."""
+    res = relaxation_plan(problem, solver)
+    return res.objective_J if res.feasible else np.inf
+
+
+def relaxation_plan(problem, solver: str = "CLARABEL"):
+    """The Result of the relaxation alone's plan (its SC energy tracked) in the plant: the
+    first pass of the default bound, and the nominal SoC dp falls back to. Cached per problem;
+    also caches that relaxation's bound and dual. Raises InfeasibleProblemError where the
+    relaxation proves the problem infeasible."""
+    key = ("convex_relaxation_plan", solver)
+    if key not in problem.cache:
+        from ...simulate import simulate
+
+        relax = Relaxation(problem, problem.n, joint=False)
+        relax.solve(solver)
+        problem.cache.setdefault(("convex_lower_bound", solver, False), _bound(relax))
+        problem.cache.setdefault(("convex_bound_status", solver, False), relax.cp_problem.status)
+        _remember_dual(problem, relax)
+        problem.cache[key] = simulate(problem, _tracking_plan(problem, relax), method="convex")
+    return problem.cache[key]
+
+
+def _tracking_plan(problem, relax):
+    return EnergyTrackingPolicy(
+        relax.e.value * E0, problem.e_sc_terminal_min + 1e-9 * problem.supercapacitor.energy_max_j
+    )
+
+
+def _remember_dual(problem, relax) -> None:
+    """Keep the mean |multiplier| of the SC energy balance (J/J) of the relaxation ALONE
+    (the same value whichever call solved it first; ecms's first guess, sc_dual)."""
+    dual = relax.balance.dual_value
+    if not relax.joint and dual is not None and np.all(np.isfinite(dual)):
+        problem.cache["convex_sc_dual"] = float(np.mean(np.abs(dual)))
+        problem.cache["convex_sc_dual_stages"] = np.abs(np.asarray(dual, dtype=float))
+
+
+def sc_dual(problem, solver: str = "CLARABEL") -> float | None:
+    """The relaxation alone's mean |multiplier| of the SC energy balance (J/J), solved here
+    if no call has solved it for this problem yet (None where the solver gives no finite
+    dual). A function of the problem only: a caller's result never depends on call order."""
+    if "convex_sc_dual" not in problem.cache:
+        relaxation_plan(problem, solver)  # solves the relaxation alone once and keeps its dual
+        problem.cache.setdefault("convex_sc_dual", None)
+    return problem.cache["convex_sc_dual"]
+
+
+def sc_dual_profile(problem, solver: str = "CLARABEL") -> np.ndarray | None:
+    """The relaxation alone's |multiplier| of the SC energy balance per stage (J/J), divided by
+    its mean: the shape of the value of SC energy along the route, with the jumps where the
+    SC's window or the terminal condition binds (ecms's costate="relaxation"). None where
+    the solver gives no finite dual or a degenerate one (all zero). Same caching as sc_dual."""
+    mean = sc_dual(problem, solver)
+    dual = problem.cache.get("convex_sc_dual_stages")
+    if mean is None or dual is None or not mean > 0:
+        return None
+    # a stage whose multiplier is (numerically) zero keeps a small positive factor, so that the
+    # Hamiltonian still prices SC energy there
+    return np.maximum(dual, 1e-6 * mean) / mean
+
+
+def _bound(relax) -> float:
+    """The solver's primal optimum less its gap tolerance: 1e-8 relative (Clarabel's full
+    accuracy), 1e-4 relative when it reports only reduced accuracy (optimal_inaccurate) or
+    when another solver, whose tolerances may be looser, solved it."""
+    value = float(relax.cp_problem.value) * E0
+    full = relax.cp_problem.status == "optimal" and getattr(relax, "solver_name", "") == "CLARABEL"
+    tol = GAP_RTOL if full else INACCURATE_RTOL
+    return value - tol * abs(value) - tol * E0
