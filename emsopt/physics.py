@@ -191,6 +191,19 @@ class PlantParameters(NamedTuple):
     converter_rated_w: float  # converter rating [W]
 
 
+def compiled_entry(dispatcher, *example_args):
+    """The compiled entry point of a numba function for the types of ``example_args`` (compiled
+    here if needed): called from Python once per stage, it skips numba's per-call type
+    dispatch, which for a PlantParameters argument (a NamedTuple) costs about 3 us a call.
+    The dispatcher itself where no exact overload is found."""
+    from numba import typeof
+
+    dispatcher(*example_args)
+    sig = tuple(typeof(a) for a in example_args)
+    cres = dispatcher.overloads.get(sig)
+    return dispatcher if cres is None else cres.entry_point
+
+
 @njit(cache=True)
 def battery_stage_limits(plant, soc, dt):
     """(Voc [V], R [Ohm], P_B,min, P_B,max [W], the currents at them [A]) of the battery at SoC
@@ -222,19 +235,41 @@ def plant_step(soc, e, u_req, brake_req, p_d, brake_cap, dt, plant, out, k):
 
     Writes row k of ``out`` (columns :data:`COLUMNS`) and returns (soc_next, e_next).
     """
-    c, r_sc, q_as = plant.capacitance_f, plant.esr_ohm, plant.capacity_as
-    e_min, e_max = plant.energy_min_j, plant.energy_upper_j
-    p_bp, eta = plant.converter_power_w, plant.converter_efficiency
+    return _step(soc, e, u_req, brake_req, p_d, brake_cap, dt, *_fields(plant), out, k)
+
+
+@njit(cache=True)
+def _fields(plant):
+    """The record's fields in _step's order (here only, so that the hot loop of run_plan reads
+    the record once instead of once per stage: its arrays' reference counting per access cost
+    22 % of an open-loop run)."""
+    return (plant.soc_breakpoints, plant.ocv_v, plant.resistance_ohm, plant.capacity_as,
+            plant.max_discharge_a, plant.max_charge_a, plant.soc_min, plant.soc_max,
+            plant.capacitance_f, plant.esr_ohm, plant.energy_min_j, plant.energy_upper_j,
+            plant.sc_max_current_a, plant.converter_power_w, plant.converter_efficiency,
+            plant.converter_rated_w)  # fmt: skip
+
+
+@njit(cache=True)
+def _step(soc, e, u_req, brake_req, p_d, brake_cap, dt, soc_bp, voc_tab, r_tab, q_as,
+          i_dis_max, i_chg_max, soc_min, soc_max, c, r_sc, e_min, e_max, i_sc_max, p_bp, eta,
+          p_rated, out, k):  # fmt: skip
+    """plant_step with the record's fields as arguments (private to this module: every caller
+    outside it passes the record)."""
     row = out[k]
     row[:] = 0.0
     tol = 1e-9 * (abs(u_req) + abs(p_d) + 1.0)
     # --- supercapacitor and converter: clip the request to what the SC can serve --------------
-    lo, hi = sc_stage_limits(plant, e, dt)
+    lo, hi = sc_bus_power_limits(e, dt, c, r_sc, e_min, e_max, i_sc_max, p_bp, eta, p_rated)
     u = min(max(u_req, lo), hi)
     clipped = abs(u - u_req) > tol
     brake = min(max(brake_req, 0.0), brake_cap)
     # --- battery covers the rest -------------------------------------------------------------
-    voc, r, pb_lo, pb_hi, i_lo, i_hi = battery_stage_limits(plant, soc, dt)
+    voc = np.interp(soc, soc_bp, voc_tab)
+    r = np.interp(soc, soc_bp, r_tab)
+    pb_lo, pb_hi, i_lo, i_hi = battery_power_limits(
+        soc, dt, voc, r, q_as, i_dis_max, i_chg_max, soc_min, soc_max
+    )
     shortfall = 0.0
     p_b = p_d - u + brake
     if p_b < pb_lo:
@@ -305,9 +340,10 @@ def run_plan(soc0, e0, u_req, brake_req, p_d, brake_cap, dt, plant, out, soc, e)
     """Simulate an open-loop plan over all stages; fills out (N x NCOL), soc and e (N + 1)."""
     soc[0] = soc0
     e[0] = e0
+    fields = _fields(plant)
     for k in range(p_d.size):
-        soc[k + 1], e[k + 1] = plant_step(soc[k], e[k], u_req[k], brake_req[k], p_d[k],
-                                          brake_cap[k], dt[k], plant, out, k)  # fmt: skip
+        soc[k + 1], e[k + 1] = _step(soc[k], e[k], u_req[k], brake_req[k], p_d[k], brake_cap[k],
+                                     dt[k], *fields, out, k)  # fmt: skip
 
 
 def objective_j(out, dt, current_weight):

@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from .errors import InvalidParameterError, SolverError
-from .physics import NCOL, plant_step, run_plan
+from .physics import NCOL, compiled_entry, plant_step, run_plan
 from .policy import Plan, PlantState, Policy
 from .problem import PowerSplitProblem
 from .result import Result
@@ -59,6 +59,9 @@ def simulate(
         soc[0], e[0] = problem.soc_batt_initial, problem.e_sc_initial
         decision_times = np.empty(n)
         clock = time.perf_counter
+        step = compiled_entry(plant_step, float(soc[0]), float(e[0]), 0.0, 0.0,
+                              float(st.P_D[0]), float(brake_cap[0]), float(st.dt[0]), plant,
+                              out, 0)  # fmt: skip
         for k in range(n):
             state = PlantState(k, soc[k], e[k], e[k] / sc.energy_max_j, float(sc.voltage(e[k])))
             t0 = clock()
@@ -76,7 +79,7 @@ def simulate(
                     f"policy {method or type(decisions).__name__}: decide() returned {u} at "
                     f"stage {k}; expected a finite power in W"
                 )
-            soc[k + 1], e[k + 1] = plant_step(
+            soc[k + 1], e[k + 1] = step(
                 soc[k], e[k], u, 0.0, st.P_D[k], brake_cap[k], st.dt[k], plant, out, k
             )
         solve_time_s += float(decision_times.sum())

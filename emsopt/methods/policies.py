@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..physics import compiled_entry
 from ..policy import PlantState, Policy
 from ._heuristic import internal_power_request
 
@@ -22,15 +23,18 @@ class KernelPolicy(Policy):
     def __init__(self):
         super().__init__()
         self._kernel = None
+        self._call = None  # the kernel's compiled entry, set by warm_up
         self._args: tuple = ()
 
     def decide(self, k: int, state: PlantState) -> float:
-        return self._kernel(k, state.soc_batt, state.e_sc, *self._args)
+        return self._call(k, state.soc_batt, state.e_sc, *self._args)
 
     def warm_up(self, problem) -> None:
         """One decision outside the clock, so that loading the compiled code is not counted
-        as the first stage's decision time."""
-        self._kernel(0, problem.soc_batt_initial, problem.e_sc_initial, *self._args)
+        as the first stage's decision time; and the kernel's compiled entry for these
+        arguments' types (physics.compiled_entry: no type dispatch per stage)."""
+        self._call = compiled_entry(self._kernel, 0, float(problem.soc_batt_initial),
+                                    float(problem.e_sc_initial), *self._args)  # fmt: skip
 
 
 class EnergyTrackingPolicy(KernelPolicy):
