@@ -108,7 +108,8 @@ class Battery:
         return float(np.trapezoid(self.ocv(soc), soc) * self.capacity_as)
 
     def kernel_args(self):
-        """The arguments of physics.plant_step that describe this battery."""
+        """The battery's tables and limits as dp2d's kernels take them (the plant itself takes
+        problem.plant, physics.PlantParameters)."""
         return (
             self.soc_breakpoints,
             self.ocv_table_v,

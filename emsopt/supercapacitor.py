@@ -92,16 +92,6 @@ class Supercapacitor:
         """Energy [J] at energy-based SoC (fraction)."""
         return soc * self.energy_max_j
 
-    def kernel_args(self):
-        """The arguments of physics.plant_step that describe this bank."""
-        return (
-            self.capacitance_f,
-            self.esr_ohm,
-            self.energy_min_j,
-            self.energy_upper_j,
-            self.max_current_a,
-        )
-
     def with_window(self, soc_min: float, soc_max: float) -> "Supercapacitor":
         """A copy with another SoC window."""
         return replace(self, soc_min=soc_min, soc_max=soc_max)

@@ -22,8 +22,8 @@ CASES = [
 
 
 def _problem(scenario):
-    # one problem object per scenario and worker, as the reference run had per method: a
-    # fresh one each time, so that nothing a method caches on it can change another's result
+    # a fresh problem for every method, as in the reference run: nothing a method caches on
+    # a problem can change another's result
     return emsopt.load_scenario(scenario).problem()
 
 
