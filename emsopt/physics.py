@@ -338,12 +338,23 @@ def _step(soc, e, u_req, brake_req, p_d, brake_cap, dt, soc_bp, voc_tab, r_tab, 
 @njit(cache=True)
 def run_plan(soc0, e0, u_req, brake_req, p_d, brake_cap, dt, plant, out, soc, e):
     """Simulate an open-loop plan over all stages; fills out (N x NCOL), soc and e (N + 1)."""
+    _run(soc0, e0, u_req, brake_req, p_d, brake_cap, dt, *_fields(plant), out, soc, e)
+
+
+@njit(cache=True)
+def _run(soc0, e0, u_req, brake_req, p_d, brake_cap, dt, soc_bp, voc_tab, r_tab, q_as,
+         i_dis_max, i_chg_max, soc_min, soc_max, c, r_sc, e_min, e_max, i_sc_max, p_bp, eta,
+         p_rated, out, soc, e):  # fmt: skip
+    """run_plan's loop with the record's fields as arguments: arrays that arrive as arguments
+    are borrowed, with no reference counting per stage (reading them from a tuple inside the
+    loop's function made an open-loop run 11 % slower; BENCHMARKS.md, simulate)."""
     soc[0] = soc0
     e[0] = e0
-    fields = _fields(plant)
     for k in range(p_d.size):
         soc[k + 1], e[k + 1] = _step(soc[k], e[k], u_req[k], brake_req[k], p_d[k], brake_cap[k],
-                                     dt[k], *fields, out, k)  # fmt: skip
+                                     dt[k], soc_bp, voc_tab, r_tab, q_as, i_dis_max, i_chg_max,
+                                     soc_min, soc_max, c, r_sc, e_min, e_max, i_sc_max, p_bp,
+                                     eta, p_rated, out, k)  # fmt: skip
 
 
 def objective_j(out, dt, current_weight):
