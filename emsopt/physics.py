@@ -194,7 +194,7 @@ class PlantParameters(NamedTuple):
 def compiled_entry(dispatcher, *example_args):
     """The compiled entry point of a numba function for the types of ``example_args`` (compiled
     here if needed): called from Python once per stage, it skips numba's per-call type
-    dispatch, which for a PlantParameters argument (a NamedTuple) costs about 3 us a call.
+    dispatch, which is slow for a PlantParameters argument (a NamedTuple; BENCHMARKS.md).
     The dispatcher itself where no exact overload is found."""
     from numba import typeof
 
@@ -240,9 +240,8 @@ def plant_step(soc, e, u_req, brake_req, p_d, brake_cap, dt, plant, out, k):
 
 @njit(cache=True)
 def _fields(plant):
-    """The record's fields in _step's order (here only, so that the hot loop of run_plan reads
-    the record once instead of once per stage: its arrays' reference counting per access cost
-    22 % of an open-loop run)."""
+    """The record's fields in _step's order (here only: plant_step and run_plan unpack the
+    record once and pass its fields on)."""
     return (plant.soc_breakpoints, plant.ocv_v, plant.resistance_ohm, plant.capacity_as,
             plant.max_discharge_a, plant.max_charge_a, plant.soc_min, plant.soc_max,
             plant.capacitance_f, plant.esr_ohm, plant.energy_min_j, plant.energy_upper_j,
@@ -346,8 +345,8 @@ def _run(soc0, e0, u_req, brake_req, p_d, brake_cap, dt, soc_bp, voc_tab, r_tab,
          i_dis_max, i_chg_max, soc_min, soc_max, c, r_sc, e_min, e_max, i_sc_max, p_bp, eta,
          p_rated, out, soc, e):  # fmt: skip
     """run_plan's loop with the record's fields as arguments: arrays that arrive as arguments
-    are borrowed, with no reference counting per stage (reading them from a tuple inside the
-    loop's function made an open-loop run 11 % slower; BENCHMARKS.md, simulate)."""
+    are borrowed, with no reference counting per stage, which reading them from a tuple inside
+    the loop costs (BENCHMARKS.md, simulate: the A/B)."""
     soc[0] = soc0
     e[0] = e0
     for k in range(p_d.size):

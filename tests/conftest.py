@@ -75,6 +75,16 @@ def simple_powertrain(
     )
 
 
+def one_stage_problem(pt, p_d_w, dt=2.0, soc=0.8, soc_sc=0.8, terminal="free", n=1):
+    """A problem of stages at constant speed whose bus demand is p_d_w (set directly)."""
+    from emsopt.stages import build_stages
+
+    route = emsopt.from_profile([0.0, 10.0 * dt * n], [10.0, 10.0])
+    st = build_stages(route, pt, kind="time", dt=dt)
+    st = type(st)(**{**st.__dict__, "P_D": np.full(st.n, float(p_d_w))})
+    return emsopt.PowerSplitProblem(st, pt, soc, soc_sc, terminal_sc=terminal)
+
+
 @pytest.fixture
 def simple():
     return simple_powertrain()

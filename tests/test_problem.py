@@ -1,9 +1,12 @@
-"""PowerSplitProblem: what it carries between calls (ProblemCache), declared and never changing
-a method's result."""
+"""PowerSplitProblem: the values it refuses at construction (bad fields, a route that needs more
+energy than the battery's window holds), and what it carries between calls (ProblemCache),
+declared and never changing a method's result."""
 
 import pytest
+from conftest import one_stage_problem, simple_powertrain
 
 import emsopt
+from emsopt.errors import InvalidParameterError
 from emsopt.problem import ProblemCache
 
 
@@ -36,3 +39,28 @@ def test_a_method_after_the_bound_gives_what_it_gives_on_a_fresh_problem():
         again = emsopt.solve(seen, method)
         assert again.objective_J == fresh.objective_J, method
         assert (again.table == fresh.table).all(), method
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"soc_batt_window": (0.9, 0.2)}, "inverted"),
+        ({"soc_sc_window": (0.5, 0.5)}, "inverted"),
+        ({"soc_batt_initial": 0.05}, "outside the battery window"),
+        ({"soc_sc_initial": 1.5}, "soc_sc_initial"),
+        ({"terminal_sc": "maybe"}, "terminal_sc"),
+        ({"current_weight": -1.0}, "current_weight"),
+    ],
+)
+def test_problem_rejects_bad_values(sort2_problem, kwargs, match):
+    base = dict(stages=sort2_problem.stages, powertrain=sort2_problem.powertrain)
+    with pytest.raises(InvalidParameterError, match=match):
+        emsopt.PowerSplitProblem(**base, **kwargs)
+
+
+def test_a_route_that_needs_more_energy_than_the_window_holds_is_refused_at_once():
+    """5 MJ of demand against 2.2 MJ in the battery's window and 0.6 MJ in the SC: refused
+    at construction, for every method, with the shortfall in kWh (issue 12)."""
+    pt = simple_powertrain()
+    with pytest.raises(emsopt.InfeasibleProblemError, match=r"short by at least 0\.[5-6]\d* kWh"):
+        one_stage_problem(pt, 100e3, dt=10.0, soc=0.12, n=5)

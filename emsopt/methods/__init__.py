@@ -100,7 +100,26 @@ def method_names() -> list[str]:
     return list(_REGISTRY)
 
 
+# The built-in methods' modules, in registration order. They are declared under the entry-point
+# group ``emsopt.methods`` in pyproject.toml like any plug-in (a test checks that the two lists
+# agree); this tuple is the fallback where emsopt runs from a source tree without installed
+# metadata.
+BUILTIN_MODULES = ("aecms", "baselines", "convex", "dp", "dp_receding", "ecms",
+                   "moving_average", "mpc", "nlp", "power_filter")  # fmt: skip
+ENTRY_POINT_GROUP = "emsopt.methods"
+
+_BUILTIN_LOADED = False
 _PLUGINS_LOADED = False
+
+
+def _entry_points():
+    from importlib.metadata import entry_points
+
+    return list(entry_points(group=ENTRY_POINT_GROUP))
+
+
+def _is_builtin(ep) -> bool:
+    return ep.value.split(":")[0].startswith(__name__ + ".")
 
 
 def _load_plugins() -> None:
@@ -112,9 +131,10 @@ def _load_plugins() -> None:
         return
     _PLUGINS_LOADED = True
     import warnings
-    from importlib.metadata import entry_points
 
-    for ep in entry_points(group="emsopt.methods"):
+    for ep in _entry_points():
+        if _is_builtin(ep):
+            continue
         try:
             ep.load()
         except Exception as exc:  # a broken plug-in must not break emsopt
@@ -122,20 +142,19 @@ def _load_plugins() -> None:
                           f"load: {type(exc).__name__}: {exc}", RuntimeWarning, stacklevel=2)  # fmt: skip
 
 
-def _load_builtin():
-    _load_plugins_after = not _PLUGINS_LOADED
-    from . import (  # noqa: F401  (register on import)
-        aecms,
-        baselines,
-        convex,
-        dp,
-        dp_receding,
-        ecms,
-        moving_average,
-        mpc,
-        nlp,
-        power_filter,
-    )
+def _load_builtin() -> None:
+    """Register the built-in methods (through their entry points, in BUILTIN_MODULES order;
+    a module without one is imported directly), then the plug-ins; once per process."""
+    global _BUILTIN_LOADED
+    if not _BUILTIN_LOADED:
+        from importlib import import_module
 
-    if _load_plugins_after:
-        _load_plugins()
+        declared = {ep.value.split(":")[0]: ep for ep in _entry_points() if _is_builtin(ep)}
+        for mod in BUILTIN_MODULES:
+            path = f"{__name__}.{mod}"
+            if path in declared:
+                declared[path].load()
+            else:  # a source tree without installed metadata
+                import_module(path)
+        _BUILTIN_LOADED = True
+    _load_plugins()

@@ -1,4 +1,4 @@
-"""Road load, route model and discretisations against hand calculations."""
+"""Stages: road load and bus demand against hand calculations, time and position discretisations, gears, brakes, vehicle limits."""
 
 import numpy as np
 import pytest
@@ -32,12 +32,6 @@ def test_climb_potential_energy_equals_m_g_dh():
         st = build_stages(route, pt, kind=kind)
         energy = float((st.P_wheel * st.dt).sum())
         assert energy == pytest.approx(2000.0 * GRAVITY_M_S2 * dh, rel=1e-3)
-
-
-def test_grade_from_rise_over_run_uses_atan():
-    route = emsopt.from_profile([0.0, 100.0], [10.0, 10.0], grade=[0.1, 0.1])
-    assert route.theta_rad[0] == pytest.approx(np.arctan(0.1), rel=1e-12)
-    assert route.z_m[-1] == pytest.approx(100.0 * np.sin(np.arctan(0.1)), rel=1e-12)
 
 
 def test_acceleration_energy_is_the_kinetic_energy():
@@ -75,12 +69,6 @@ def test_time_and_position_stages_agree_on_every_cycle(bus, car, cycle):
     assert p20.dt.sum() == pytest.approx(route.duration_s, rel=1e-9)
     assert t.dt.sum() == pytest.approx(route.duration_s, rel=1e-9)
     assert p20.ds.sum() == pytest.approx(route.length_m, rel=1e-9)
-
-
-def test_cycle_distance_and_duration():
-    route = emsopt.load_cycle("udds")
-    assert route.length_m == pytest.approx(11990.4, abs=1.0)  # README of the cycles: 11.99 km
-    assert route.duration_s == pytest.approx(1369.0, abs=1e-6)
 
 
 def test_dwell_stages_carry_the_auxiliary_load_only(bus):

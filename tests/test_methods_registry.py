@@ -1,99 +1,14 @@
-"""Parameter sets, components and the method registry."""
+"""The method registry (emsopt.methods): names, options and their docs, formulation pages, built-ins and plug-ins through the entry-point group."""
 
 import re
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-import emsopt
 from emsopt.errors import InvalidParameterError, UnknownNameError
 from emsopt.methods import get_method, method_names
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def test_bus_is_the_thesis_bus(bus):
-    v, bat, sc = bus.vehicle, bus.battery, bus.supercapacitor
-    assert (v.mass_kg, v.tyre_radius_m, v.drag_coefficient, v.frontal_area_m2) == (
-        15000,
-        0.48,
-        0.382,
-        6.1,
-    )
-    assert (v.rolling_coefficient, v.air_density_kg_m3) == (0.016, 1.25)
-    assert bus.gearbox.ratios.size == 6
-    assert bus.motor.continuous_power_w == 105e3
-    assert bat.cells_series == 180 and bat.capacity_ah == 130.0  # 45 x 4 cells of 3.2 V
-    assert sc.rated_voltage_v == pytest.approx(540.0) and sc.capacitance_f == pytest.approx(26.0)
-
-
-def test_every_bundled_value_has_a_source():
-    for name in emsopt.bundled_parameter_sets():
-        ps = emsopt.load_parameter_set(name)
-        for section, entries in ps.sources.items():
-            for key, src in entries.items():
-                assert isinstance(src, str) and len(src) > 5, (name, section, key)
-                assert re.search(r"\[.*\]", key), f"{key}: keys carry their unit"
-
-
-def test_missing_source_unknown_key_and_unknown_name(tmp_path):
-    text = (ROOT / "emsopt/data/parameters/car.toml").read_text()
-    f = tmp_path / "nosrc.toml"
-    f.write_text(text.replace('{ value = 1600.0, source = "', '{ value = 1600.0, note = "'))
-    with pytest.raises(InvalidParameterError, match="source"):
-        emsopt.load_parameter_set(f)
-    g = tmp_path / "badkey.toml"
-    g.write_text(text.replace('"Total mass [kg]"', '"Total mass [lb]"'))
-    with pytest.raises(InvalidParameterError, match="unknown key 'Total mass \\[lb\\]'"):
-        emsopt.load_parameter_set(g)
-    with pytest.raises(UnknownNameError, match="bus"):
-        emsopt.load_parameter_set("truck")
-
-
-def test_copy_with_overrides_a_component(car):
-    ps = emsopt.load_parameter_set("car").copy_with({"supercapacitor.Cells in parallel [-]": 2})
-    assert ps.to_powertrain().supercapacitor.capacitance_f == pytest.approx(
-        2 * car.supercapacitor.capacitance_f
-    )
-    with pytest.raises(InvalidParameterError, match="several sections"):
-        emsopt.load_parameter_set("car").copy_with({"Cells in series [-]": 2})
-
-
-def test_motor_map_from_the_loss_model(bus):
-    mot = bus.motor
-    # at a grid point the map is the loss model itself
-    t, w = mot.map_torque_nm[20], mot.map_speed_rad_s[20]
-    loss = 0.012 * t**2 + 7.5 * w + 6.25e-5 * w**3 + 500.0
-    assert mot.efficiency(t, w) == pytest.approx(t * w / (t * w + loss), rel=1e-12)
-    assert 0.9 < mot.efficiency(500.0, 200.0) < 0.97
-    assert np.all(mot.map_efficiency > 0)
-
-
-@pytest.mark.parametrize(
-    "kwargs, match",
-    [
-        ({"soc_batt_window": (0.9, 0.2)}, "inverted"),
-        ({"soc_sc_window": (0.5, 0.5)}, "inverted"),
-        ({"soc_batt_initial": 0.05}, "outside the battery window"),
-        ({"soc_sc_initial": 1.5}, "soc_sc_initial"),
-        ({"terminal_sc": "maybe"}, "terminal_sc"),
-        ({"current_weight": -1.0}, "current_weight"),
-    ],
-)
-def test_problem_rejects_bad_values(sort2_problem, kwargs, match):
-    base = dict(stages=sort2_problem.stages, powertrain=sort2_problem.powertrain)
-    with pytest.raises(InvalidParameterError, match=match):
-        emsopt.PowerSplitProblem(**base, **kwargs)
-
-
-def test_components_reject_bad_values():
-    with pytest.raises(InvalidParameterError, match="converter efficiency"):
-        emsopt.Converter(1e3, [0.0, 1e3], [0.9, 1.2])
-    with pytest.raises(InvalidParameterError, match="soc_breakpoints"):
-        emsopt.Battery(1, 1, 10.0, [0.5, 0.2], [3.0, 3.1], [1e-3, 1e-3], 10.0, 10.0)
-    with pytest.raises(InvalidParameterError, match="soc_min"):
-        emsopt.Supercapacitor(1, 1, 100.0, 1e-3, 2.7, 10.0, 0.0, 1.0)
 
 
 def test_unknown_method_and_option():
@@ -183,3 +98,53 @@ def test_plug_ins_are_found_through_their_entry_point_group(monkeypatch):
     assert loaded == ["good"]
     registry._load_plugins()  # once per process
     assert loaded == ["good"]
+
+
+def test_the_built_in_methods_are_declared_under_the_entry_point_group():
+    """pyproject.toml declares every built-in module under emsopt.methods, in the registry's
+    fallback order, and the installed metadata carries the same declarations."""
+    import tomllib
+    from importlib.metadata import entry_points
+
+    import emsopt.methods as registry
+
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["entry-points"]
+    group = declared[registry.ENTRY_POINT_GROUP]
+    assert list(group) == list(registry.BUILTIN_MODULES)
+    assert all(group[m] == f"emsopt.methods.{m}" for m in registry.BUILTIN_MODULES)
+    installed = {ep.name: ep.value for ep in entry_points(group=registry.ENTRY_POINT_GROUP)}
+    assert {m: installed.get(m) for m in group} == group
+
+
+def test_the_built_in_methods_are_loaded_through_their_entry_points(monkeypatch):
+    """The registry loads each built-in through its entry point (where one is declared), in
+    BUILTIN_MODULES order, then the plug-ins; without metadata it imports them directly."""
+    from importlib import import_module
+
+    import emsopt.methods as registry
+
+    loaded = []
+
+    class EP:
+        def __init__(self, name, value):
+            self.name, self.value = name, value
+
+        def load(self):
+            loaded.append(self.value)
+            return import_module(self.value)
+
+    eps = [EP("plugin", "tests_plugin_module_that_does_not_exist")]
+    eps += [EP(m, f"emsopt.methods.{m}") for m in reversed(registry.BUILTIN_MODULES)]
+    monkeypatch.setattr("importlib.metadata.entry_points", lambda group: eps)
+    monkeypatch.setattr(registry, "_BUILTIN_LOADED", False)
+    monkeypatch.setattr(registry, "_PLUGINS_LOADED", False)
+    with pytest.warns(RuntimeWarning, match="plug-in 'plugin'"):
+        names = method_names()
+    assert loaded[:-1] == [f"emsopt.methods.{m}" for m in registry.BUILTIN_MODULES]
+    assert loaded[-1] == "tests_plugin_module_that_does_not_exist"
+    assert {"dp", "ecms", "convex", "battery_only"} <= set(names)
+    # no metadata at all (a source tree): the built-ins are still there
+    monkeypatch.setattr("importlib.metadata.entry_points", lambda group: [])
+    monkeypatch.setattr(registry, "_BUILTIN_LOADED", False)
+    monkeypatch.setattr(registry, "_PLUGINS_LOADED", False)
+    assert set(method_names()) == set(names)
