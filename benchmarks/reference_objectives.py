@@ -4,11 +4,13 @@ to ``benchmarks/reference_objectives.json``: the reference a refactoring must re
 runs the methods again and compares.
 
     python benchmarks/reference_objectives.py [--out benchmarks/reference_objectives.json]
-        [--scenarios a,b] [--methods m,n]
+        [--scenarios a,b] [--methods m,n] [--update]
 
 A method that fails on a scenario is recorded with its error's type, which the test expects
 again. Run it on the code *before* a change that must not change behaviour, commit the JSON,
-then make the change.
+then make the change. After a change that is *meant* to change a method's results (a fix, with
+its own tests), ``--update --methods that_method`` rewrites that method's rows only and keeps
+the others, so that the rest of the package is still held to the old values.
 """
 
 from __future__ import annotations
@@ -46,8 +48,15 @@ def main():
     ap.add_argument("--out", default=str(DEFAULT_OUT))
     ap.add_argument("--scenarios", default=",".join(emsopt.bundled_scenarios()))
     ap.add_argument("--methods", default=",".join(method_names()))
+    ap.add_argument(
+        "--update",
+        action="store_true",
+        help="merge the rows run into the existing file instead of replacing it",
+    )
     args = ap.parse_args()
     table = {}
+    if args.update and Path(args.out).exists():
+        table = json.loads(Path(args.out).read_text())["objectives"]
     for scenario in args.scenarios.split(","):
         for method in args.methods.split(","):
             row = run(scenario, method)

@@ -216,3 +216,20 @@ def test_the_grid_holds_the_start_and_the_target_exactly(terminal, soc_sc):
               "free": sc.energy_min_j}[terminal]  # fmt: skip
     # on the grid, or (a start within half a spacing of it) the start is the grid's end
     assert target in g or abs(target - prob.e_sc_initial) < 0.5 * (g[1] - g[0])
+
+
+def test_the_plant_serves_the_dp_plan_of_a_full_battery_as_it_is():
+    """bus-vecto-urban starts with the battery at its SoC window's top: the nominal SoC of the
+    last pass let dp plan 1 kW of charge the battery had no room for at stage 1 (the plant
+    clipped stages 1 and 4). The repair pass along the SoC the plan actually had removes it;
+    the returned plan is served as it is, stage by stage (issue 12)."""
+    from emsopt.physics import COL
+
+    problem = emsopt.load_scenario("bus-vecto-urban").problem()
+    assert problem.soc_batt_initial == problem.battery.soc_max
+    plan = emsopt.methods.get_method("dp").build(problem, **{
+        k: d for k, (d, _) in emsopt.methods.get_method("dp").options.items()})  # fmt: skip
+    assert plan.info["clipped_stages"] == 0
+    assert any(h.get("repair") for h in plan.info["history"])
+    table = emsopt.simulate(problem, plan).table
+    assert np.array_equal(table[:, COL["P_cv"]], plan.P_cv)

@@ -58,7 +58,12 @@ def test_an_unreachable_target_raises_solver_error():
                                             ({"s0": -1.0}, "s0"), ({"tolerance": 0}, "tolerance"),
                                             ({"scan_shots": 1}, "scan_shots"),
                                             ({"scan_shots": -2}, "scan_shots"),
-                                            ({"blend": "yes"}, "blend")])  # fmt: skip
+                                            ({"blend": "yes"}, "blend"),
+                                            ({"tracking_gains": []}, "tracking_gains"),
+                                            ({"tracking_gains": [0.0]}, "tracking_gains"),
+                                            ({"tracking_gains": [True]}, "tracking_gains"),
+                                            ({"tracking_gains": [1.0] * 9}, "tracking_gains"),
+                                            ({"tracking_gains": "2"}, "tracking_gains")])  # fmt: skip
 def test_bad_ecms_options(lap, options, match):
     with pytest.raises(InvalidParameterError, match=match):
         emsopt.solve(lap, "ecms", **options)
@@ -140,3 +145,43 @@ def test_the_shooting_is_a_function_whose_objective_the_plant_reproduces(lap):
         assert run["smallest_meeting_s0"] > 0 and run["shots"] > 10
         if run["blend"] is not None:
             assert 0 <= run["blend"]["stage"] <= lap.n
+
+
+def test_the_tracking_costate_prices_sc_energy_by_its_deviation_from_the_reference(lap):
+    """costate 'tracking': s_k = s0 w_k exp(-gain (E - E_ref,k) / window). With the SC above
+    its reference the factor is lower (SC energy cheaper), so the stage rule draws more from
+    the SC than with the SC below it; a zero deviation gives the untracked rule exactly."""
+    from emsopt.methods.ecms import _decide
+
+    plant, st = lap.plant, lap.stages
+    k = int(np.argmax(st.P_D))  # a traction stage
+    e = 0.5 * (plant.energy_min_j + plant.energy_upper_j)
+    window = plant.energy_upper_j - plant.energy_min_j
+    ones = np.ones(st.n)
+
+    def u(e_ref_at_k, gain):
+        e_ref = np.full(st.n, e_ref_at_k)
+        return _decide(k, lap.soc_batt_initial, e, st.P_D, st.brake_cap, st.dt,
+                       np.array([1.05, 1.05]), False, False, lap.current_weight, plant, ones,
+                       e_ref, gain)  # fmt: skip
+
+    plain = u(0.0, 0.0)
+    assert u(e, 2.0) == plain  # on the reference: the untracked rule
+    above, below = u(e - 0.2 * window, 2.0), u(e + 0.2 * window, 2.0)
+    assert above > plain > below  # SC above its reference: more SC power [W]
+
+
+def test_tracking_reaches_dp_where_the_other_costates_do_not():
+    """Family seed 175 (a bus, 18 stages, sustain, c_I = 0.1): the constant, dynamic and
+    relaxation-shaped costates end 3.2 % above the bound (measured); the tracking costate
+    follows the relaxation's SC trajectory and the default ecms lands within 0.05 % of dp."""
+    from emsopt.family import random_problem
+
+    problem = random_problem(175)
+    lb = lower_bound(problem)
+    j_dp = emsopt.solve(problem, "dp").objective_J
+    three = emsopt.solve(problem, "ecms", costate="relaxation").objective_J
+    res = emsopt.solve(problem, "ecms")
+    assert res.status == "ok" and res.info["costate_used"].startswith("tracking")
+    assert lb <= j_dp and (three - lb) / lb > 0.02
+    assert res.objective_J <= j_dp * (1 + 5e-4)

@@ -2,7 +2,8 @@
 the bundled scenarios (issue 12): the bound below every feasible result and random feasible
 plans; dp never infeasible where another method is feasible; dp at 1001 points not beaten by
 the heuristics (1e-6 relative) nor by the continuous optimisers beyond its grid's resolution;
-results independent of call order; no "ok" with the terminal condition missed."""
+results independent of call order; no "ok" with the terminal condition missed; the plant
+serves dp's plan as it is."""
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ import emsopt
 from emsopt.errors import EmsoptError, InfeasibleProblemError
 from emsopt.family import draws, parse_seeds, random_problem
 from emsopt.methods.convex import lower_bound
+from emsopt.physics import COL
 
 MAX_STAGES = 150  # small problems: the subset runs in a few minutes
 N_SEEDS = 40
@@ -87,6 +89,10 @@ def test_the_claims_hold_on_the_family(seed):
     if "dp" not in feasible:
         assert not feasible, f"dp: {results['dp']}; feasible: {list(feasible)}"
         return
+    # every dp path is a plant trajectory: the plant serves each request of the plan as it is
+    table = feasible["dp"].table
+    served, asked = table[:, COL["P_cv"]], table[:, COL["P_cv_request"]]
+    assert np.allclose(served, asked, rtol=1e-9, atol=1e-6), np.flatnonzero(served != asked)
     j_dp = feasible["dp"].objective_J
     for m, r in feasible.items():
         if m == "dp":

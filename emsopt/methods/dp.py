@@ -28,6 +28,7 @@ from numba import njit, prange
 from .._validate import integer
 from ..errors import InfeasibleProblemError, InvalidParameterError
 from ..physics import (
+    COL,
     _source_current,
     battery_power_limits,
     converter_sc_power,
@@ -612,7 +613,7 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
     if coarse_points in (1, 2):
         raise InvalidParameterError(f"dp: coarse_points={coarse_points}; valid: 0 (none) or >= 3")
     coarse = SCGrid(problem, coarse_points) if 3 <= coarse_points < grid.points else None
-    history, passes, previous, transitions, converged = [], [], None, 0, False
+    history, passes, socs, previous, transitions, converged = [], [], [], None, 0, False
     # the nominal SoC is iterated on the coarse grid (when given), then one pass on the fine one
     plan_grids = [coarse or grid] * iterations + ([grid] if coarse else [])
     for it, on in enumerate(plan_grids):
@@ -647,8 +648,10 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
         transitions += sol["transitions"]
         sim = simulate(problem, Plan(sol["P_cv"]))
         history.append({"grid_points": on.points, "predicted_J": sol["cost"],
-                        "simulated_J": sim.objective_J, "feasible": sim.feasible})  # fmt: skip
+                        "simulated_J": sim.objective_J, "feasible": sim.feasible,
+                        "clipped_stages": _clipped(sim, sol["P_cv"])})  # fmt: skip
         passes.append(sol if on is grid else None)
+        socs.append(sim.soc[:-1] if on is grid else None)
         if previous is not None and not final:
             same = np.array_equal(previous[0], sol["path"])
             small = abs(sim.objective_J - previous[1]) <= rtol * abs(previous[1])
@@ -663,19 +666,49 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
     fine = [m for m, h in enumerate(history) if h["fine"]]
     ok = [m for m in fine if history[m]["feasible"]] or fine
     best = min(ok, key=lambda m: history[m]["simulated_J"])
+    if history[best]["clipped_stages"]:
+        # the plant clipped the plan where the battery's SoC differed from the nominal one (a
+        # battery at its window's top takes less charge): one more pass along the SoC that
+        # plan actually had, kept if it simulates no worse with fewer clipped stages
+        bar = Progress(problem.n, f"dp pass {len(history) + 1} (repair)", bool(progress))
+        sol = solve_on_grid(problem, grid, battery_along(problem, socs[best]),
+                            store_maps=store_maps, progress=bar)  # fmt: skip
+        transitions += sol["transitions"]
+        sim = simulate(problem, Plan(sol["P_cv"]))
+        history.append({"grid_points": grid.points, "predicted_J": sol["cost"],
+                        "simulated_J": sim.objective_J, "feasible": sim.feasible,
+                        "clipped_stages": _clipped(sim, sol["P_cv"]), "fine": True,
+                        "repair": True})  # fmt: skip
+        passes.append(sol)
+        old, new = history[best], history[-1]
+        if (new["feasible"] >= old["feasible"] and new["simulated_J"] <= old["simulated_J"]
+                and new["clipped_stages"] < old["clipped_stages"]):  # fmt: skip
+            best = len(history) - 1
     sol = passes[best]
+    # the plan as the plant runs it: a request the plant clipped is replaced by what it served
+    # (the same trajectory and objective, so that the plan is a plant trajectory exactly)
+    p_cv = sol["P_cv"]
+    if history[best]["clipped_stages"]:
+        p_cv = simulate(problem, Plan(p_cv)).table[:, COL["P_cv"]].copy()
     elapsed = time.perf_counter() - t0
     info = {
         "first_nominal": "convex plan" if retried else "battery only",
         "coarse_used": coarse is not None,
         "grid_points": grid.points, "grid_resolution_J": grid.resolution_j,
         "iterations": len(history), "converged": converged, "history": history,
-        "chosen_pass": best + 1, "transitions": transitions,
+        "chosen_pass": best + 1, "clipped_stages": history[best]["clipped_stages"],
+        "transitions": transitions,
         "transitions_per_s": transitions / elapsed, "policy": sol["policy"],
     }  # fmt: skip
     if store_maps:
         info["cost_to_go_J"] = sol["cost_map"]
-    return Plan(sol["P_cv"], predicted_objective_J=sol["cost"], info=info)
+    return Plan(p_cv, predicted_objective_J=sol["cost"], info=info)
+
+
+def _clipped(sim, p_cv) -> int:
+    """How many stages' requests the plant clipped (served P_cv differs from the request)."""
+    served = sim.table[:, COL["P_cv"]]
+    return int(np.count_nonzero(np.abs(served - p_cv) > 1e-9 * (np.abs(p_cv) + 1.0)))
 
 
 OPTIONS = {

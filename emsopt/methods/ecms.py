@@ -6,8 +6,9 @@ feasible interval (the minimiser of ``aecms``, emsopt/methods/aecms.py); s = -la
 equivalence factor. With ``costate="dynamic"`` it follows PMP's costate equation,
 ds/dt = s dP_sc_int/dE at the chosen request (E enters through the SC voltage); with
 "constant" it stays s_0; with "relaxation" it is s_0 times the shape of the convex relaxation's
-multipliers along the route; "auto" (default) shoots all three and keeps the least simulated
-objective. The initial factor s_0 is found by shooting: the final SC energy rises with s_0
+multipliers along the route; with "tracking" that, times exp(-gain (E - E_ref) / window), where
+E_ref is the SC energy of the relaxation's plan (one run per gain); "auto" (default) shoots all
+of them and keeps the least simulated objective. The initial factor s_0 is found by shooting: the final SC energy rises with s_0
 (dearer SC energy, less of it used), so s_0 is bracketed and bisected to the smallest value
 whose closed-loop run meets the terminal condition; a jump of the terminal map (a
 discontinuity) only narrows the bracket. Then the meeting factors are scanned and searched for
@@ -37,12 +38,14 @@ ARCS = ("reset", "none")
 
 
 @njit(cache=True)
-def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profile):
+def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profile, e_ref, gain):
     c, r_sc = plant.capacitance_f, plant.esr_ohm
     e_min, e_max = plant.energy_min_j, plant.energy_upper_j
     p_bp, eta = plant.converter_power_w, plant.converter_efficiency
     a, b, voc, rb, pb_lo = feasible_interval(p_d[k], cap[k], soc, e, dt[k], plant)
     s = s_state[0] * profile[k]  # the stage's factor: the costate times the profile's shape
+    if gain != 0.0:  # costate 'tracking': dearer SC energy below the reference, cheaper above
+        s *= math.exp(-gain * (e - e_ref[k]) / (e_max - e_min))
     u = minimise_hamiltonian(a, b, s, p_d[k], cap[k], e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
     if dynamic:  # PMP's costate equation, ds/dt = s dP_int/dE at the chosen request
         s_state[0] *= 1.0 + dt[k] * sc_internal_power_de(u, e, c, r_sc, p_bp, eta)
@@ -55,7 +58,7 @@ def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profil
 
 
 @njit(cache=True)
-def shot(s0, dynamic, reset, soc0, e0, p_d, cap, dt, c_i, plant, profile, out):
+def shot(s0, dynamic, reset, soc0, e0, p_d, cap, dt, c_i, plant, profile, e_ref, gain, out):
     """One closed-loop run of the stage rule in the plant (physics.plant_step), compiled, with
     the factor s0 x profile[k] at stage k (profile all ones: a constant factor): returns
     (final SC energy [J], total shortfall [W]); ``out`` receives the plant's rows."""
@@ -63,7 +66,9 @@ def shot(s0, dynamic, reset, soc0, e0, p_d, cap, dt, c_i, plant, profile, out):
     soc, e = soc0, e0
     short = 0.0
     for k in range(p_d.size):
-        u = _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profile)
+        u = _decide(
+            k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profile, e_ref, gain
+        )
         soc, e = plant_step(soc, e, u, 0.0, p_d[k], cap[k], dt[k], plant, out, k)
         short += out[k, SHORTFALL]
     return e, short
@@ -72,10 +77,13 @@ def shot(s0, dynamic, reset, soc0, e0, p_d, cap, dt, c_i, plant, profile, out):
 class ECMSPolicy(KernelPolicy):
     """ECMS with a given initial equivalence factor (see the module doc)."""
 
-    def __init__(self, s0: float, dynamic: bool, reset_on_arcs: bool = True, profile=None):
+    def __init__(self, s0: float, dynamic: bool, reset_on_arcs: bool = True, profile=None,
+                 track=None):  # fmt: skip
         super().__init__()
         self.s0, self.dynamic, self.reset_on_arcs = float(s0), bool(dynamic), bool(reset_on_arcs)
         self.profile = None if profile is None else np.asarray(profile, dtype=float)
+        # (SC energy reference per stage [J], gain): the factor x exp(-gain dE / window)
+        self.track = track
 
     def reset(self, problem) -> None:
         st = problem.stages
@@ -86,10 +94,38 @@ class ECMSPolicy(KernelPolicy):
             raise InvalidParameterError(
                 f"ecms: the factor profile has {profile.size} values for {st.n} stages"
             )
+        e_ref, gain = _track_args(self.track, st.n)
         self._args = (st.P_D, st.brake_cap, st.dt, self._s, self.dynamic, self.reset_on_arcs,
-                      problem.current_weight, problem.plant, profile)  # fmt: skip
+                      problem.current_weight, problem.plant, profile, e_ref, gain)  # fmt: skip
         self.warm_up(problem)
         self._s[0] = self.s0  # the warm-up call must not move the costate
+
+
+def _tracking_gains(value) -> tuple[float, ...]:
+    """The option tracking_gains as a tuple of floats, each in (0, 1000], 1 to 8 of them."""
+    vals = value if isinstance(value, list | tuple) else [value]
+    ok = 1 <= len(vals) <= MAX_TRACKING_GAINS and all(
+        isinstance(g, int | float) and not isinstance(g, bool) and 0 < g <= 1e3 for g in vals
+    )
+    if not ok:
+        raise InvalidParameterError(
+            f"ecms: tracking_gains={value!r}; valid is 1 to {MAX_TRACKING_GAINS} gains, each "
+            "0 < gain <= 1000 (a number or a list)"
+        )
+    return tuple(float(g) for g in vals)
+
+
+def _track_args(track, n):
+    """(e_ref [J] per stage, gain) for the kernels: no tracking is a zero gain."""
+    if track is None:
+        return np.zeros(n), 0.0
+    e_ref, gain = track
+    e_ref = np.ascontiguousarray(e_ref, dtype=float)
+    if e_ref.shape != (n,):
+        raise InvalidParameterError(
+            f"ecms: the tracked SC energy has {e_ref.size} values for {n} stages"
+        )
+    return e_ref, float(gain)
 
 
 def dual_guess(problem) -> float | None:
@@ -104,10 +140,14 @@ def dual_guess(problem) -> float | None:
         return None
 
 
-COSTATES = ("auto", "constant", "dynamic", "relaxation")
+COSTATES = ("auto", "constant", "dynamic", "relaxation", "tracking")
 
 
-def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots, scan_shots, blend):
+MAX_TRACKING_GAINS = 8
+
+
+def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots, scan_shots, blend,
+          tracking_gains):  # fmt: skip
     if costate not in COSTATES:
         raise InvalidParameterError(
             f"ecms: costate={costate!r}; valid: {', '.join(repr(c) for c in COSTATES)}"
@@ -135,49 +175,56 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots, sca
         guess = None  # a degenerate dual (no SC use at all): start from 1.0
     source = "given" if s0 is not None else ("convex dual" if guess is not None else "1.0")
     guess = 1.0 if guess is None else guess
-    modes = ("constant", "dynamic", "relaxation") if costate == "auto" else (costate,)
+    gains = _tracking_gains(tracking_gains)
+    chosen = COSTATES[1:] if costate == "auto" else (costate,)
+    modes = [(m, g) for m in chosen for g in (gains if m == "tracking" else (None,))]
     best, failures, runs = None, [], {}
-    for mode in modes:
-        profile = np.ones(problem.n)
-        if mode == "relaxation":
-            from .convex import sc_dual_profile
+    for mode, gain in modes:
+        label = mode if gain is None else f"tracking (gain {gain:g})"
+        profile, track = np.ones(problem.n), None
+        if mode in ("relaxation", "tracking"):
+            from .convex import relaxation_plan, sc_dual_profile
 
             shape = sc_dual_profile(problem)
             if shape is None:  # no dual to follow: the mode is the constant one
-                failures.append((mode, "the relaxation gives no finite dual"))
+                failures.append((label, "the relaxation gives no finite dual"))
                 continue
             profile = shape
+            if mode == "tracking":  # the SC energy at the start of each stage of its plan
+                track = (relaxation_plan(problem).e_sc[:-1], gain)
         try:
             run = _shoot(problem, mode == "dynamic", reset, guess, profile, shots, tolerance,
-                         search_shots, scan_shots, blend)  # fmt: skip
+                         search_shots, scan_shots, blend, track)  # fmt: skip
         except SolverError as exc:
-            failures.append((mode, str(exc)))
+            failures.append((label, str(exc)))
             continue
-        runs[mode] = run["objective_J"]
+        runs[label] = run["objective_J"]
         if best is None or run["objective_J"] < best["objective_J"]:
-            best = dict(run, costate_used=mode)
+            best = dict(run, costate_used=label)
     if best is None:
         raise SolverError(failures[0][1] if len(failures) == 1 else "; ".join(
             f"costate {m}: {why}" for m, why in failures))  # fmt: skip
-    policy = ECMSPolicy(best["s0"], best["dynamic"], reset, best["profile"])
-    policy.info = {k: v for k, v in best.items() if k not in ("profile", "dynamic")}
+    policy = ECMSPolicy(best["s0"], best["dynamic"], reset, best["profile"], best["track"])
+    policy.info = {k: v for k, v in best.items() if k not in ("profile", "dynamic", "track")}
     policy.info.update({"costate": costate, "arcs": arcs, "first_guess": guess,
                         "guess_from": source, "objective_by_costate_J": runs})  # fmt: skip
     return policy
 
 
 def _shoot(problem, dynamic, reset, guess, profile, shots, tolerance, search_shots, scan_shots,
-           blend):  # fmt: skip
+           blend, track=None):  # fmt: skip
     """Shooting on the initial factor for one costate model (formulations/ecms.md section 3):
     bracket and shrink to the smallest factor that meets the terminal condition, search the
     meeting factors for the least simulated objective, then (``blend``) the switch between the
     bracket's two factors. Returns a dict: objective_J, s0, profile, dynamic and the search's
-    figures; raises SolverError where no factor meets the condition."""
+    figures; raises SolverError where no factor meets the condition. ``track``: (the SC
+    energy per stage [J] to track, gain) for the costate "tracking", None otherwise."""
     tried = []
     st = problem.stages
     plant = problem.plant
     out = np.empty((st.n, NCOL))
     tol = 1e-6 * problem.supercapacitor.energy_max_j
+    e_ref, gain = _track_args(track, st.n)
 
     e_req = problem.e_sc_terminal_min - tol
     misses_seen = []  # (factor, final energy above the requirement [J]) of the missing runs
@@ -190,7 +237,7 @@ def _shoot(problem, dynamic, reset, guess, profile, shots, tolerance, search_sho
         meeting run with the route's profile is kept in ``objective``."""
         e_end, short = shot(s, dynamic, reset, problem.soc_batt_initial, problem.e_sc_initial,
                             st.P_D, st.brake_cap, st.dt, problem.current_weight, plant,
-                            prof, out)  # fmt: skip
+                            prof, e_ref, gain, out)  # fmt: skip
         status = "infeasible" if short > 0 else ("ok" if e_end >= e_req else "terminal_violated")
         tried.append((s, status))
         if status == "ok" and prof is profile:
@@ -325,7 +372,7 @@ def _shoot(problem, dynamic, reset, guess, profile, shots, tolerance, search_sho
                 best_j, best_profile, best_factor = j, prof_at(good), 1.0
                 switch = {"stage": int(good), "first": float(first), "then": float(then)}
     return {"objective_J": best_j, "s0": best_factor, "profile": best_profile,
-            "dynamic": dynamic, "smallest_meeting_s0": hi, "searched": searched,
+            "dynamic": dynamic, "track": track, "smallest_meeting_s0": hi, "searched": searched,
             "blend": switch, "shots": len(tried),
             "bracket_rel_width": None if lo is None else (hi - lo) / hi}  # fmt: skip
 
@@ -345,8 +392,15 @@ register(
         "costate": (
             "auto",
             "'constant', 'dynamic' (ds/dt = s dP_int/dE), 'relaxation' (the shape of the "
-            "relaxation's multipliers along the route, times a shot factor) or 'auto' (all "
-            "three, the least simulated objective)",
+            "relaxation's multipliers along the route, times a shot factor), 'tracking' (the "
+            "same, times exp(-tracking_gain (E - E_ref) / window) with E_ref the relaxation "
+            "plan's SC energy, one run per gain) or 'auto' (all of them, the least simulated "
+            "objective)",
+        ),
+        "tracking_gains": (
+            (0.5, 2.0),
+            "gains of costate 'tracking' per SC window, each shot on its own (a deviation of "
+            "a tenth of the window changes the factor by exp(-0.2) at gain 2)",
         ),
         "arcs": (
             "reset",

@@ -19,6 +19,12 @@ P0 = 1e5  # W: the unit of power inside the program
 E0 = 1e6  # J: the unit of energy inside the program
 GAP_RTOL = 1e-8  # Clarabel's relative gap tolerance, taken off the primal value
 INACCURATE_RTOL = 1e-4  # taken off when the solver reports reduced accuracy only
+# Clarabel's settings tried in turn where its defaults reach reduced accuracy only: more
+# iterative refinement with a larger static regularisation, then more equilibration
+CLARABEL_RETRIES = (
+    {"iterative_refinement_max_iter": 50, "static_regularization_constant": 1e-7},
+    {"equilibrate_max_iter": 50},
+)
 # the thinning tolerance [W] of the envelope in the SC internal power (2b'): its lines matter
 # where the converter is poor at low power, and a coarse one keeps the program small (what it
 # costs and saves: BENCHMARKS.md, the convex relaxation, 2026-12-16)
@@ -190,12 +196,27 @@ class Relaxation:
         self.inv_kp.value = 1.0 / (kappa * P0)
 
     def solve(self, solver: str = "CLARABEL", **settings):
+        """Solve the program; (status, seconds). Where Clarabel with its default settings
+        reports reduced accuracy only, it is solved again with the settings of
+        CLARABEL_RETRIES in turn until one reaches full accuracy (the family's seed 39:
+        optimal_inaccurate by default, optimal with more iterative refinement); the status
+        returned is that of the last solve. Infeasibility is raised (a proof that the problem
+        has no feasible trajectory), other failures are SolverError."""
         t0 = time.perf_counter()
         self.solver_name = solver
-        try:
-            self.cp_problem.solve(solver=solver, **settings)
-        except Exception as exc:  # cvxpy.SolverError and solver-specific failures
-            raise SolverError(f"convex: solver {solver} failed: {exc}") from None
+        ladder = [settings]
+        if solver == "CLARABEL" and not settings:
+            ladder += list(CLARABEL_RETRIES)
+        for i, opts in enumerate(ladder):
+            try:
+                with warnings.catch_warnings():
+                    if i < len(ladder) - 1:  # cvxpy's "may be inaccurate": handled here
+                        warnings.filterwarnings("ignore", "Solution may be inaccurate")
+                    self.cp_problem.solve(solver=solver, **opts)
+            except Exception as exc:  # cvxpy.SolverError and solver-specific failures
+                raise SolverError(f"convex: solver {solver} failed: {exc}") from None
+            if self.cp_problem.status != "optimal_inaccurate":
+                break
         status = self.cp_problem.status
         if status in ("infeasible", "infeasible_inaccurate"):
             raise InfeasibleProblemError(
