@@ -19,7 +19,6 @@ simulated SoC as the new nominal, until the path stops changing.
 from __future__ import annotations
 
 import math
-import sys
 import time
 
 import numpy as np
@@ -35,6 +34,7 @@ from ..physics import (
     sc_bus_request,
 )
 from ..policy import Plan
+from ..progress import Progress, resolve
 from . import register
 
 #: relative margin kept below the battery's discharge limit, so that rounding in the plant
@@ -347,25 +347,6 @@ def forward_reach(e0, k0, n, grid, dt, c, r_sc, e_min, e_max, i_max, psc_lo, psc
 # ----------------------------------------------------------------------------------------------
 # The DP on a problem
 # ----------------------------------------------------------------------------------------------
-class Progress:
-    """A one-line progress bar on stderr (nothing when off)."""
-
-    def __init__(self, total: int, label: str, on: bool):
-        self.total, self.label, self.on = total, label, on
-        self.t0 = time.perf_counter()
-
-    def update(self, done: int) -> None:
-        if not self.on:
-            return
-        frac = done / max(self.total, 1)
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r{self.label} [{bar:<30}] {frac * 100:5.1f} % "
-                         f"{time.perf_counter() - self.t0:6.1f} s")  # fmt: skip
-        if done >= self.total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-
 def converter_segments(p_bp, eta):
     """Per segment m of the converter map (eta linear in |P_cv| between breakpoints m and m+1,
     constant beyond the last): slope s, intercept b (eta = b + s |P_cv|), 1/b, 1/(2s) (0 where
@@ -517,31 +498,35 @@ def solve_on_grid(problem, grid: SCGrid, battery, *, k0=0, e0=None, k_end=None,
     evaluated = 0
     chunk = 100
     bar = progress or Progress(n - k0, "dp", False)
-    last = n - 1
-    while last > k0:
-        first = max(k0 + 1, last - chunk + 1)
-        evaluated += backward_pass(
-            first, last, grid.e, reach_lo, reach_hi, st.dt, st.P_D, st.brake_cap, voc, rb,
-            pb_lo, pb_hi, problem.current_weight, *grid.sc_args, p_bp, eta, grid.seg,
-            *grid.thresholds, *grid.caps, cost, valid, policy, cost_map, k0,
+    try:  # a stage with no path raises: end the progress line first
+        last = n - 1
+        while last > k0:
+            first = max(k0 + 1, last - chunk + 1)
+            evaluated += backward_pass(
+                first, last, grid.e, reach_lo, reach_hi, st.dt, st.P_D, st.brake_cap, voc, rb,
+                pb_lo, pb_hi, problem.current_weight, *grid.sc_args, p_bp, eta, grid.seg,
+                *grid.thresholds, *grid.caps, cost, valid, policy, cost_map, k0,
+            )  # fmt: skip
+            if not valid[reach_lo[first] : reach_hi[first] + 1].any():
+                _no_path(problem, grid, policy, reach_lo, reach_hi, first, last, k0)
+            bar.update(n - first)
+            last = first - 1
+        # stage k0 from the exact initial energy
+        j0, j1 = sc_band(e0, st.dt[k0], grid.e[0], grid.resolution_j, g, *grid.sc_args)
+        best, bj, n_eval = best_transition_fast(
+            e0, j0, j1, grid.e, st.dt[k0], st.P_D[k0], st.brake_cap[k0], voc[k0], rb[k0],
+            pb_lo[k0], pb_hi[k0], problem.current_weight, c, r_sc, *grid.seg,
+            *grid.row_thresholds(e0),
+            *battery_cuts(st.P_D[k0], pb_lo[k0], pb_hi[k0], st.brake_cap[k0], p_bp, eta),
+            np.where(valid, cost, np.inf), np.empty(g),
         )  # fmt: skip
-        if not valid[reach_lo[first] : reach_hi[first] + 1].any():
-            _no_path(problem, grid, policy, reach_lo, reach_hi, first, last, k0)
-        bar.update(n - first)
-        last = first - 1
-    # stage k0 from the exact initial energy
-    j0, j1 = sc_band(e0, st.dt[k0], grid.e[0], grid.resolution_j, g, *grid.sc_args)
-    best, bj, n_eval = best_transition_fast(
-        e0, j0, j1, grid.e, st.dt[k0], st.P_D[k0], st.brake_cap[k0], voc[k0], rb[k0],
-        pb_lo[k0], pb_hi[k0], problem.current_weight, c, r_sc, *grid.seg,
-        *grid.row_thresholds(e0),
-        *battery_cuts(st.P_D[k0], pb_lo[k0], pb_hi[k0], st.brake_cap[k0], p_bp, eta),
-        np.where(valid, cost, np.inf), np.empty(g),
-    )  # fmt: skip
-    evaluated += n_eval
-    bar.update(n - k0)
-    if bj < 0:
-        _no_path(problem, grid, policy, reach_lo, reach_hi, k0, n - 1, k0, initial=True)
+        evaluated += n_eval
+        bar.update(n - k0)
+        if bj < 0:
+            _no_path(problem, grid, policy, reach_lo, reach_hi, k0, n - 1, k0, initial=True)
+    except BaseException:
+        bar.close()
+        raise
     path = np.empty(n - k0, dtype=np.int64)
     path[0] = bj
     for k in range(k0 + 1, n):
@@ -588,9 +573,12 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
             f"dp: battery_model={battery_model!r}; valid: 'nominal' (1-D DP along a nominal "
             "battery SoC, iterated) or '2d' (DP over battery SoC and SC energy, short routes)"
         )
-    for name, flag in (("store_maps", store_maps), ("progress", progress)):
-        if not isinstance(flag, (bool, np.bool_)):
-            raise InvalidParameterError(f"dp: {name}={flag!r}; valid: true or false")
+    if not isinstance(store_maps, (bool, np.bool_)):
+        raise InvalidParameterError(f"dp: store_maps={store_maps!r}; valid: true or false")
+    try:
+        progress = resolve(progress)
+    except InvalidParameterError as exc:
+        raise InvalidParameterError(f"dp: {exc}") from None
     grid = SCGrid(problem, grid_points)
     iterations = integer("dp: max_iterations", max_iterations, minimum=1, maximum=100)
     if battery_model == "2d":
@@ -620,7 +608,7 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
         final = coarse is not None and it == len(plan_grids) - 1
         if converged and not final:
             continue
-        bar = Progress(problem.n, f"dp pass {it + 1} ({on.points} points)", bool(progress))
+        bar = Progress(problem.n, f"dp pass {it + 1} ({on.points} points)", progress)
         try:
             sol = solve_on_grid(problem, on, battery_along(problem, soc_nominal),
                                 store_maps=store_maps and on is grid, progress=bar)  # fmt: skip
@@ -670,7 +658,7 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
         # the plant clipped the plan where the battery's SoC differed from the nominal one (a
         # battery at its window's top takes less charge): one more pass along the SoC that
         # plan actually had, kept if it simulates no worse with fewer clipped stages
-        bar = Progress(problem.n, f"dp pass {len(history) + 1} (repair)", bool(progress))
+        bar = Progress(problem.n, f"dp pass {len(history) + 1} (repair)", progress)
         sol = solve_on_grid(problem, grid, battery_along(problem, socs[best]),
                             store_maps=store_maps, progress=bar)  # fmt: skip
         transitions += sol["transitions"]
@@ -723,7 +711,8 @@ OPTIONS = {
                       "'2d': DP over (battery SoC, SC energy), for short routes"),
     "soc_points": (41, "battery SoC grid points of the 2-D DP"),
     "store_maps": (False, "keep the cost-to-go map (stages x grid) in info['cost_to_go_J']"),
-    "progress": (False, "a progress bar on stderr"),
+    "progress": ("auto", "a progress bar on stderr: 'auto' where stderr is a terminal, true, "
+                 "false"),
 }  # fmt: skip
 
 register(

@@ -20,7 +20,8 @@ from numba import njit
 from ..errors import InfeasibleProblemError
 from ..physics import _source_current, battery_power_limits, sc_bus_request
 from ..policy import Policy
-from .dp import BATTERY_MARGIN, Progress, sc_band
+from ..progress import Progress
+from .dp import BATTERY_MARGIN, sc_band
 
 
 @njit(cache=True)

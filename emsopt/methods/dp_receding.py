@@ -15,11 +15,11 @@ from __future__ import annotations
 import numpy as np
 
 from .._validate import integer
-from ..errors import InfeasibleProblemError
+from ..errors import InfeasibleProblemError, InvalidParameterError
 from ..policy import Policy
+from ..progress import Progress, resolve
 from . import register
 from .dp import (
-    Progress,
     SCGrid,
     battery_along,
     battery_cuts,
@@ -125,8 +125,15 @@ def build(problem, *, horizon, grid_points, progress) -> RecedingDPPolicy:
     return RecedingDPPolicy(
         integer("dp_receding: horizon", horizon, minimum=1),
         integer("dp_receding: grid_points", grid_points, minimum=3),
-        bool(progress),
+        _progress(progress),
     )
+
+
+def _progress(value) -> bool:
+    try:
+        return resolve(value)
+    except InvalidParameterError as exc:
+        raise InvalidParameterError(f"dp_receding: {exc}") from None
 
 
 register(
@@ -138,7 +145,10 @@ register(
     options={
         "horizon": (30, "look-ahead in stages (the thesis shows 269, 30 and 10)"),
         "grid_points": (201, "SC energy grid points of each horizon's DP"),
-        "progress": (False, "a progress bar on stderr"),
+        "progress": (
+            "auto",
+            "a progress bar on stderr: 'auto' where stderr is a terminal, true, false",
+        ),
     },
     formulation="dp_receding.md",
 )

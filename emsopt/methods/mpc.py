@@ -32,6 +32,7 @@ import numpy as np
 from .._validate import fraction, integer
 from ..errors import InfeasibleProblemError, InvalidParameterError, SolverError
 from ..policy import Policy
+from ..progress import Progress, resolve
 from . import register
 from ._heuristic import internal_power_request
 from .convex import E0, P0, Relaxation, battery_kappa
@@ -125,9 +126,10 @@ def aggregate(starts, p_d, cap, dt):
 class MPCPolicy(Policy):
     """Receding-horizon convex MPC (see the module doc)."""
 
-    def __init__(self, horizon, variant, prediction, prediction_error, seed, program_stages):
+    def __init__(self, horizon, variant, prediction, prediction_error, seed, program_stages,
+                 progress=False):  # fmt: skip
         super().__init__()
-        self.horizon, self.variant = horizon, variant
+        self.horizon, self.variant, self.progress = horizon, variant, progress
         self.m = min(horizon, program_stages)  # stages of the program
         self.prediction, self.prediction_error, self.seed = prediction, prediction_error, seed
 
@@ -135,6 +137,7 @@ class MPCPolicy(Policy):
         st = problem.stages
         p = self.horizon
         self.problem = problem
+        self.bar = Progress(st.n, f"mpc p={p}", self.progress)
         pred = st.P_D.copy()
         if self.prediction == "noise":
             rng = np.random.default_rng(self.seed)
@@ -201,6 +204,7 @@ class MPCPolicy(Policy):
         problem, p = self.problem, self.horizon
         st = problem.stages
         bat = problem.battery
+        self.bar.update(k + 1)
         sl = slice(k, k + p)
         pred = self.pred[sl].copy()
         pred[0] = st.P_D[k]  # the present demand is measured
@@ -214,6 +218,7 @@ class MPCPolicy(Policy):
             self.prog.e_term.value = 0.0
             status = self._solve()
             if status not in ("optimal", "optimal_inaccurate"):
+                self.bar.close()
                 raise InfeasibleProblemError(
                     f"mpc: at stage {k} the horizon's program is {status} even without its "
                     f"terminal target (solver {self.solver}); the stage cannot be served"
@@ -236,7 +241,7 @@ class MPCPolicy(Policy):
 
 
 def build(problem, *, horizon, variant, prediction, prediction_error, seed,
-          program_stages) -> MPCPolicy:  # fmt: skip
+          program_stages, progress) -> MPCPolicy:  # fmt: skip
     if variant not in VARIANTS:
         raise InvalidParameterError(
             f"mpc: variant={variant!r}; valid: 'cone' (the relaxation, Clarabel) or 'qp' "
@@ -248,11 +253,16 @@ def build(problem, *, horizon, variant, prediction, prediction_error, seed,
         )
     from ..limits import MAX_STAGES
 
+    try:
+        progress = resolve(progress)
+    except InvalidParameterError as exc:
+        raise InvalidParameterError(f"mpc: {exc}") from None
+
     return MPCPolicy(
         integer("mpc: horizon", horizon, minimum=1, maximum=MAX_STAGES), variant, prediction,
         fraction("mpc: prediction_error", prediction_error, low=-0.9, high=1.0),
         integer("mpc: seed", seed, minimum=0),
-        integer("mpc: program_stages", program_stages, minimum=2),
+        integer("mpc: program_stages", program_stages, minimum=2), progress,
     )  # fmt: skip
 
 
@@ -279,6 +289,10 @@ register(
             20,
             "stages of the program: a longer horizon keeps the first half "
             "of them single and blocks the rest (move blocking)",
+        ),
+        "progress": (
+            "auto",
+            "the stages on stderr: 'auto' where stderr is a terminal, true, false",
         ),
     },  # fmt: skip
     formulation="mpc.md",

@@ -37,6 +37,7 @@ import numpy as np
 from .._validate import integer, positive
 from ..errors import InvalidParameterError, SolverError
 from ..physics import converter_sc_power_split_sym, interp_sym, sc_voltage, terminal_power
+from ..progress import Progress, resolve
 from . import register
 from .convex import EnergyTrackingPolicy
 
@@ -175,10 +176,15 @@ class Program:
             "P_cv": out["P_dis"] - out["P_chg"],
         }
 
-    def solve(self, x0, settings: dict):
+    def solve(self, x0, settings: dict, bar=None):
+        """IPOPT from x0 with ``settings``; (solution, stats, wall time [s]). ``bar``: a
+        Progress counter redrawn at every IPOPT iteration (None: no callback)."""
         import casadi as ca
 
         opts = {"ipopt": dict(settings), "print_time": False}
+        if bar is not None and bar.on:
+            report = _iteration_report(self.lbx.size, self.lbg.size, bar, self.s_obj)
+            opts["iteration_callback"] = report
         try:
             solver = ca.nlpsol("emsopt_nlp", "ipopt", self.solver_inputs, opts)
         except RuntimeError as exc:
@@ -196,7 +202,54 @@ class Program:
         return sol, stats, wall
 
 
-def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt):
+def _iteration_report_class():
+    """A CasADi callback that IPOPT calls after every iteration (CasADi's nlpsol option
+    ``iteration_callback``): it redraws the progress line with the iteration count and the
+    objective. Defined on first use, so that importing the method does not import CasADi."""
+    import casadi as ca
+
+    class IterationReport(ca.Callback):
+        def __init__(self, nx, ng, bar, scale):
+            ca.Callback.__init__(self)
+            self.nx, self.ng, self.bar, self.scale, self.k = nx, ng, bar, scale, 0
+            self.construct("emsopt_nlp_progress", {})
+
+        def get_n_in(self):
+            return ca.nlpsol_n_out()
+
+        def get_n_out(self):
+            return 1
+
+        def get_name_in(self, i):
+            return ca.nlpsol_out(i)
+
+        def get_name_out(self, i):
+            return "ret"
+
+        def get_sparsity_in(self, i):
+            name = ca.nlpsol_out(i)
+            if name == "f":
+                return ca.Sparsity.scalar()
+            if name in ("x", "lam_x"):
+                return ca.Sparsity.dense(self.nx)
+            if name in ("g", "lam_g"):
+                return ca.Sparsity.dense(self.ng)
+            return ca.Sparsity(0, 0)
+
+        def eval(self, arg):
+            self.k += 1
+            f = float(arg[ca.nlpsol_out().index("f")]) * self.scale
+            self.bar.update(self.k, f"iterations, objective {f / 3.6e6:.6f} kWh")
+            return [0]
+
+    return IterationReport
+
+
+def _iteration_report(nx, ng, bar, scale):
+    return _iteration_report_class()(nx, ng, bar, scale)
+
+
+def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt, progress):
     if warm_start not in WARM_STARTS:
         raise InvalidParameterError(
             f"nlp: warm_start={warm_start!r}; valid: {', '.join(WARM_STARTS)}"
@@ -208,6 +261,10 @@ def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt):
         raise InvalidParameterError(f"nlp: smoothing={smoothing!r}; valid is 0 < smoothing <= 0.5")
     if not isinstance(ipopt, dict):
         raise InvalidParameterError(f"nlp: ipopt must be a dict of IPOPT options, got {ipopt!r}")
+    try:
+        progress = resolve(progress)
+    except InvalidParameterError as exc:
+        raise InvalidParameterError(f"nlp: {exc}") from None
     t0 = time.perf_counter()
     start = _warm_start(problem, warm_start)
     t_warm = time.perf_counter() - t0
@@ -233,7 +290,11 @@ def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt):
     ]
     tried = []
     for label, settings in attempts:
-        sol, stats, wall = prog.solve(x0, settings)
+        bar = Progress(None, f"nlp ({label})", progress)
+        try:
+            sol, stats, wall = prog.solve(x0, settings, bar)
+        finally:
+            bar.close()
         status = stats.get("return_status", "unknown")
         tried.append(f"{label}: {status} after {stats.get('iter_count', '?')} iterations")
         if status in ACCEPTED:
@@ -299,6 +360,10 @@ register(
             "are rounded, as a fraction of each table's shortest segment",
         ),
         "ipopt": ({}, "further IPOPT options, e.g. {'print_level': 5}"),
+        "progress": (
+            "auto",
+            "IPOPT's iterations on stderr: 'auto' where stderr is a terminal, true, false",
+        ),
     },
     formulation="nlp.md",
 )
