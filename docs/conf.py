@@ -149,16 +149,24 @@ def _api() -> None:
 
 
 def _index(formulations: list[str], notebooks: list[str]) -> None:
-    out = ["# Formulations\n",
-           "One page of mathematics per method and for the plant: what it solves, what it "
-           "approximates or relaxes and why a bound holds, its options and its sources "
-           "(copied from `formulations/` at every build).\n",
-           "```{toctree}", ":maxdepth: 1", ""] + [f"formulations/{n}" for n in formulations]
+    out = [
+        "# Formulations\n",
+        "One page of mathematics per method and for the plant: what it solves, what it "
+        "approximates or relaxes and why a bound holds, its options and its sources "
+        "(copied from `formulations/` at every build).\n",
+        "```{toctree}",
+        ":maxdepth: 1",
+        "",
+    ] + [f"formulations/{n}" for n in formulations]
     _write(GENERATED / "formulations.md", "\n".join(out + ["```\n"]))
-    out = ["# Notebooks\n",
-           "The notebooks of `notebooks/`, executed when the site is built (with the small "
-           "settings `EMSOPT_NOTEBOOK_FAST=1` that the tests use).\n",
-           "```{toctree}", ":maxdepth: 1", ""] + [f"notebooks/{n}" for n in notebooks]
+    out = [
+        "# Notebooks\n",
+        "The notebooks of `notebooks/`, executed when the site is built (with the small "
+        "settings `EMSOPT_NOTEBOOK_FAST=1` that the tests use).\n",
+        "```{toctree}",
+        ":maxdepth: 1",
+        "",
+    ] + [f"notebooks/{n}" for n in notebooks]
     _write(GENERATED / "notebooks.md", "\n".join(out + ["```\n"]))
 
 
