@@ -3,9 +3,20 @@
 Every function takes a :class:`~emsopt.Comparison` (or a problem) and returns a new Figure; the
 HTML report (:mod:`emsopt.report`) and ``Comparison.figures()`` use them. Units are in the axis
 labels; the x axis is distance for position-based stages, time otherwise.
+
+Each figure carries a one-sentence caption saying what to look at (:func:`caption`, the
+report prints it under the figure). Each method has one fixed style (:func:`method_style`):
+its line style says what it knows (solid: causal, dashed: look-ahead, dash-dot: full route),
+its colour is its own, the same in every figure and every comparison. The time series over
+the route show a readable subset by default (the best method of each class and the baselines,
+:func:`default_methods`); ``methods=`` chooses others, ``methods="all"`` draws every one.
 """
 
 from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -25,6 +36,104 @@ LOSSES = (
     ("converter_loss_J", "DC/DC converter"),
     ("friction_brake_J", "friction brakes"),
 )
+# grey shades for the losses (the colours belong to the methods)
+_LOSS_FILL = (("#3d3d3d", ""), ("#8a8a8a", ""), ("#c8c8c8", ""), ("#ffffff", "///"))
+
+#: The floors of the gap-vs-time figure's log axes: a smaller value (a heuristic's
+#: microseconds, a gap of zero) is drawn at the floor with its own marker, and said so.
+TIME_FLOOR_S = 1e-4
+GAP_FLOOR_PCT = 1e-4
+
+
+def _sci(v: float) -> str:
+    """1e-4 as "1e-4" (not "0.0001")."""
+    mantissa, exp = f"{v:.0e}".split("e")
+    return f"{mantissa}e{int(exp)}"
+
+
+#: The reference runs, drawn in black and grey (the improvement's reference is black).
+BASELINES = {"battery_only_no_regen": "#000000", "battery_only": "#808080"}
+
+# Sixteen colours, none of them black or grey, dealt to the three classes in turn (each class
+# has its own, so two methods of different classes never share a colour among the first 15).
+_PALETTE = (
+    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22",
+    "#17becf", "#393b79", "#006d2c", "#e7ba52", "#843c39", "#7b4173", "#5254a3", "#f781bf",
+)  # fmt: skip
+
+#: class (MethodSpec.knows) -> (label, marker, colours, line styles as dash patterns [points]).
+#: The first line style is the class's; a class with more methods than colours goes on with
+#: the next pattern (distinct pairs for 15 methods or more in any one class).
+CLASSES = {
+    "causal": ("causal", "o", tuple(_PALETTE[i] for i in (3, 1, 11, 12, 15, 14)),
+               ((), (1.0, 1.6), (7.0, 1.5, 1.0, 1.5, 1.0, 1.5))),
+    "lookahead": ("look-ahead", "s", tuple(_PALETTE[i] for i in (4, 2, 8, 10, 13)),
+                  ((5.0, 2.0), (2.0, 1.2), (9.0, 2.0, 2.0, 2.0))),
+    "route": ("full route", "^", tuple(_PALETTE[i] for i in (0, 6, 5, 7, 9)),
+              ((6.0, 1.8, 1.2, 1.8), (10.0, 2.0), (3.0, 1.0, 1.0, 1.0, 1.0, 1.0))),
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class MethodStyle:
+    """How a method is drawn: ``color``, ``dashes`` (on/off lengths in points, () for a solid
+    line), ``marker`` (its class's), ``knows`` ("causal", "lookahead", "route" or "" for a
+    method no longer registered)."""
+
+    color: str
+    dashes: tuple
+    marker: str
+    knows: str
+
+    @property
+    def linestyle(self):
+        """The matplotlib line style ("-" or (0, dashes))."""
+        return "-" if not self.dashes else (0, self.dashes)
+
+    @property
+    def svg_dasharray(self) -> str:
+        """The SVG stroke-dasharray (at a line width of 1.5; "" for a solid line)."""
+        return ",".join(f"{d * 1.5:g}" for d in self.dashes)
+
+    def line(self) -> dict:
+        """Keyword arguments for ``ax.plot`` / ``ax.step``."""
+        return {"color": self.color, "linestyle": self.linestyle}
+
+
+def method_style(name: str) -> MethodStyle:
+    """The fixed style of a method: the line style of its class and a colour from its class's
+    colours by its registration order within the class (the baselines black and grey), so
+    the same method looks the same in every figure, whichever others are compared. A method
+    that is no longer registered is drawn dotted, its colour from its name."""
+    from .methods import get_method, method_names
+
+    try:
+        knows = get_method(name).knows
+    except Exception:  # a result of a method registered elsewhere and gone
+        color = _PALETTE[zlib.crc32(str(name).encode()) % len(_PALETTE)]
+        return MethodStyle(color, (1.0, 1.0), "x", "")
+    label, marker, colours, dashes = CLASSES[knows]
+    if name in BASELINES:
+        return MethodStyle(BASELINES[name], dashes[0], marker, knows)
+    peers = [n for n in method_names() if n not in BASELINES and get_method(n).knows == knows]
+    i = peers.index(name)
+    return MethodStyle(colours[i % len(colours)], dashes[(i // len(colours)) % len(dashes)],
+                       marker, knows)  # fmt: skip
+
+
+def class_label(knows: str) -> str:
+    """'causal', 'look-ahead', 'full route' for a MethodSpec.knows."""
+    return CLASSES[knows][0] if knows in CLASSES else "?"
+
+
+def caption(fig) -> str:
+    """The one-sentence caption a figure of this module carries ("" for another figure)."""
+    return getattr(fig, "emsopt_caption", "")
+
+
+def _set_caption(fig, text: str):
+    fig.emsopt_caption = " ".join(text.split())
+    return fig
 
 
 def plain_text(text) -> str:
@@ -39,6 +148,60 @@ def _plt():
     return plt
 
 
+def _names(names) -> str:
+    names = list(names)
+    if len(names) <= 2:
+        return " and ".join(names)
+    return ", ".join(names[:-1]) + " and " + names[-1]
+
+
+# --- which methods a time series shows ----------------------------------------------------------
+def default_methods(comp) -> list[str]:
+    """The readable subset of a comparison for the time series: the baselines compared and the
+    best method (lowest simulated objective among the feasible ones) of each class, in the
+    comparison's order."""
+    best = {}
+    for r in comp.results:
+        if r.method in BASELINES or not r.feasible:
+            continue
+        knows = method_style(r.method).knows
+        if knows not in best or r.metrics["objective_J"] < best[knows].metrics["objective_J"]:
+            best[knows] = r
+    keep = {r.method for r in best.values()} | {r.method for r in comp.results
+                                                  if r.method in BASELINES}  # fmt: skip
+    return [r.method for r in comp.results if r.method in keep]
+
+
+def select_results(comp, methods=None) -> list:
+    """The results a time series draws: ``methods`` None (the :func:`default_methods`), "all",
+    or a list of compared method names (another name raises)."""
+    from .errors import InvalidParameterError
+
+    if methods is None:
+        methods = default_methods(comp)
+    elif isinstance(methods, str):
+        if methods != "all":
+            raise InvalidParameterError(f"methods={methods!r}: give None, 'all' or a list of "
+                                        "compared method names")  # fmt: skip
+        methods = [r.method for r in comp.results]
+    compared = [r.method for r in comp.results]
+    for m in methods:
+        if m not in compared:
+            raise InvalidParameterError(f"methods: '{m}' is not among the compared methods "
+                                        f"({', '.join(compared)})")  # fmt: skip
+    return [r for r in comp.results if r.method in set(methods)]
+
+
+def _shown_text(comp, shown) -> str:
+    names = [r.method for r in shown]
+    rest = len(comp.results) - len(names)
+    if rest <= 0:
+        return f"Shown: every method ({_names(names)})."
+    return (f"Shown: {_names(names)} (the baselines and the best of each class; "
+            f"{rest} more with methods=[...] or in the report's interactive view).")  # fmt: skip
+
+
+# --- the figures ------------------------------------------------------------------------------
 def demand_figure(problem):
     """Demand P_D at the bus over the route, with the elevation profile on a second axis."""
     plt = _plt()
@@ -50,19 +213,26 @@ def demand_figure(problem):
     ax.set_ylabel("demand P_D [kW]")
     ax.set_xlabel(xlabel)
     route = problem.route
+    elevation = ""
     if route is not None and st.kind == "position":
         ax2 = ax.twinx()
         xr = route.s_m / 1000.0  # km, as plot_axis (stages keep the route's own distances)
         ax2.fill_between(xr, route.z_m, route.z_m.min(), color="tab:green", alpha=0.15, lw=0)
         ax2.plot(xr, route.z_m, color="tab:green", lw=0.8)
         ax2.set_ylabel("elevation [m]", color="tab:green")
+        elevation = " (green: the elevation, whose climbs and descents shape both)"
     e = st.energy_summary()
     ax.set_title(
         f"{plain_text(problem.name)}: {st.n} stages, {st.ds.sum() / 1000:.2f} km, "
         f"+{e['bus_positive_J'] / 3.6e6:.2f} / {e['bus_negative_J'] / 3.6e6:.2f} kWh at the bus"
     )
     fig.tight_layout()
-    return fig
+    return _set_caption(fig, (
+        f"The power the two stores must deliver at the DC bus along the route{elevation}: look "
+        f"at the peaks (up to {st.P_D.max() / 1e3:.0f} kW) the SC should take off the battery "
+        f"and at the braking phases ({-e['bus_negative_J'] / 3.6e6:.2f} kWh in all) that "
+        "recharge it."
+    ))  # fmt: skip
 
 
 def detail_window(problem, stages: int = 60):
@@ -76,51 +246,74 @@ def detail_window(problem, stages: int = 60):
     return float(x[lo]), float(x[hi])
 
 
-def _per_method_panels(comp, top, bottom, labels, step, window=None):
-    """Two stacked panels over the route, one line per method: top(r) and bottom(r) give the
-    values (stage values drawn as steps when ``step``, state values at the stage boundaries
-    otherwise); ``window`` = (x0, x1) limits the x axis."""
+def _per_method_panels(comp, top, bottom, labels, step, window=None, methods=None, lw=0.9):
+    """Two stacked panels over the route, one line per shown method (its fixed style): top(r)
+    and bottom(r) give the values (stage values drawn as steps when ``step``, state values at
+    the stage boundaries otherwise); ``window`` = (x0, x1) limits the x axis."""
     plt = _plt()
     x, xlabel = comp.problem.stages.plot_axis()
+    shown = select_results(comp, methods)
     fig, ax = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
     if window is not None:
         ax[1].set_xlim(*window)
-    for r in comp.results:
+    for r in shown:
+        style = method_style(r.method).line()
         for axis, values in ((ax[0], top(r)), (ax[1], bottom(r))):
             if step:
-                axis.step(x[:-1], values, where="post", lw=0.7, label=plain_text(r.method))
+                axis.step(x[:-1], values, where="post", lw=lw, label=plain_text(r.method),
+                          **style)  # fmt: skip
             else:
-                axis.plot(x, values, lw=0.9, label=plain_text(r.method))
+                axis.plot(x, values, lw=lw, label=plain_text(r.method), **style)
     ax[0].set_ylabel(labels[0])
     ax[1].set_ylabel(labels[1])
     ax[1].set_xlabel(xlabel)
-    ax[0].legend(loc="upper right", fontsize=7, ncol=3)
-    fig.tight_layout()
-    return fig, ax
+    if shown:
+        ax[0].legend(loc="upper right", fontsize=7, ncol=min(3, len(shown)))
+    return fig, ax, shown
 
 
-def power_figure(comp, window=None):
+def power_figure(comp, window=None, methods=None):
     """Battery terminal power P_B and converter (SC) power P_cv per method; ``window`` =
-    (x0, x1) in the x axis's units for a detail."""
-    fig, _ = _per_method_panels(
+    (x0, x1) in the x axis's units for a detail; ``methods`` as :func:`select_results`."""
+    fig, ax, shown = _per_method_panels(
         comp, lambda r: r["P_B"] / 1e3, lambda r: r["P_cv"] / 1e3,
         ("battery P_B [kW]", "converter P_cv [kW]\n(> 0: SC discharges)"), step=True,
-        window=window,
+        window=window, methods=methods, lw=0.8,
     )  # fmt: skip
-    return fig
+    for a in ax:
+        a.axhline(0.0, color="0.6", lw=0.5)
+    fig.tight_layout()
+    where = ""
+    if window is not None:
+        unit = "km" if comp.problem.stages.kind == "position" else "s"
+        where = f" around the highest demand ({window[0]:.3g} to {window[1]:.3g} {unit})"
+    return _set_caption(fig, (
+        f"Look at how far each method's SC power (lower panel) takes the demand's peaks off "
+        f"the battery (upper panel){where}: the flatter the battery's power, the smaller its "
+        f"resistive loss. {_shown_text(comp, shown)}"
+    ))  # fmt: skip
 
 
-def soc_figure(comp):
-    """Battery SoC and SC energy-based SoC per method, with the SC window."""
+def soc_figure(comp, methods=None):
+    """Battery SoC and SC energy-based SoC per method, with the SC window (dashed);
+    ``methods`` as :func:`select_results`."""
     p = comp.problem
     e_max = p.supercapacitor.energy_max_j
-    fig, ax = _per_method_panels(
+    fig, ax, shown = _per_method_panels(
         comp, lambda r: r.soc * 100, lambda r: r.e_sc / e_max * 100,
-        ("battery SoC [%]", "SC SoC [%]"), step=False,
+        ("battery SoC [%]", "SC SoC [%]"), step=False, methods=methods,
     )  # fmt: skip
-    for edge in p.soc_sc_window:
-        ax[1].axhline(edge * 100, color="0.5", ls="--", lw=0.7)
-    return fig
+    lo, hi = (edge * 100 for edge in p.soc_sc_window)
+    edges = [ax[1].axhline(edge, color="0.45", ls="--", lw=0.8, gid="sc-window")
+             for edge in (lo, hi)]  # fmt: skip
+    edges[0].set_label(f"SC window {lo:g}..{hi:g} %")
+    ax[1].legend(handles=edges[:1], loc="lower right", fontsize=7)
+    fig.tight_layout()
+    return _set_caption(fig, (
+        f"Look at how deep each method cycles the SC inside its window (dashed, {lo:g} to "
+        f"{hi:g} %) and where it recharges it; the lower the battery's SoC falls, the more the "
+        f"method cost. {_shown_text(comp, shown)}"
+    ))  # fmt: skip
 
 
 def losses_figure(comp):
@@ -129,55 +322,211 @@ def losses_figure(comp):
     names = [plain_text(r.method) for r in comp.results]
     fig, ax = plt.subplots(figsize=(11, 4.2))
     bottom = np.zeros(len(names))
-    for key, label in LOSSES:
+    for (key, label), (fill, hatch) in zip(LOSSES, _LOSS_FILL):
         vals = np.array([r.metrics[key] / 3.6e6 for r in comp.results])
-        ax.bar(names, vals, bottom=bottom, label=label)
+        ax.bar(names, vals, bottom=bottom, label=label, color=fill, hatch=hatch,
+               edgecolor="0.25", linewidth=0.4)  # fmt: skip
         bottom += vals
     ax.set_ylabel("energy [kWh]")
-    ax.tick_params(axis="x", labelrotation=35, labelsize=8)
+    ax.tick_params(axis="x", labelrotation=30, labelsize=8)
+    for tick in ax.get_xticklabels():
+        tick.set_horizontalalignment("right")
+        tick.set_rotation_mode("anchor")
     ax.legend(fontsize=8)
     ax.set_title("losses and friction braking over the route")
     fig.tight_layout()
-    return fig
+    text = "Look at which loss dominates and how much each method saves on it"
+    if comp.results:
+        lo, hi = int(np.argmin(bottom)), int(np.argmax(bottom))
+        text += (f": {comp.results[lo].method} loses least ({bottom[lo]:.3f} kWh), "
+                 f"{comp.results[hi].method} most ({bottom[hi]:.3f} kWh)")  # fmt: skip
+    return _set_caption(fig, text + ".")
+
+
+def _free(bb, others, pad=1.5) -> bool:
+    """True when the box ``bb`` (display units, grown by ``pad``) meets none of ``others``."""
+    return not any(
+        bb.x0 - pad < o.x1 and o.x0 < bb.x1 + pad and bb.y0 - pad < o.y1 and o.y0 < bb.y1 + pad
+        for o in others
+    )
+
+
+def _within(bb, frame, pad=2.0) -> bool:
+    """True when the box ``bb`` lies inside ``frame`` less ``pad`` (always, for no frame)."""
+    return frame is None or (bb.x0 >= frame.x0 + pad and bb.x1 <= frame.x1 - pad
+                             and bb.y0 >= frame.y0 + pad and bb.y1 <= frame.y1 - pad)  # fmt: skip
+
+
+def _candidates(radii, directions=16):
+    """Offsets (dx, dy) [points] with their text anchors, nearest first, right-up first."""
+    out = []
+    for r in radii:
+        for j in range(directions):
+            a = math.radians(30.0 + 360.0 * j / directions)
+            dx, dy = r * math.cos(a), r * math.sin(a)
+            ha = "left" if dx > 0.3 * r else ("right" if dx < -0.3 * r else "center")
+            va = "bottom" if dy > 0.3 * r else ("top" if dy < -0.3 * r else "center")
+            out.append((dx, dy, ha, va, r))
+    return out
+
+
+def place_labels(ax, xy, labels, *, colors=None, fontsize=7, marker_pt=4.0, leader_pt=11.0):
+    """Label the points ``xy`` (data units) so that no two labels overlap and no label covers
+    a point: greedy, the most crowded points first, each label at the nearest of a ring of
+    candidate positions whose text box (measured with the renderer) is free and inside the
+    axes; a label set further than ``leader_pt`` from its point gets a leader line. Call it
+    after the figure's layout is final (tight_layout moves the axes). Returns the Texts."""
+    from matplotlib.transforms import Bbox
+
+    fig = ax.figure
+    ax.set_xlim(ax.get_xlim())  # the leader lines must not rescale the axes
+    ax.set_ylim(ax.get_ylim())
+    renderer = fig.canvas.get_renderer()
+    px = fig.dpi / 72.0
+    pts = ax.transData.transform(np.asarray(xy, dtype=float).reshape(-1, 2))
+    rad = marker_pt * px
+    placed = [Bbox.from_extents(x - rad, y - rad, x + rad, y + rad) for x, y in pts]
+    frame = ax.get_window_extent(renderer)
+    crowd = [int(np.sum(np.hypot(*(pts - p).T) < 40 * px)) for p in pts]
+    order = sorted(range(len(pts)), key=lambda i: (-crowd[i], i))
+    near = _candidates((6, 10, 15, 21, 28, 36, 46, 58, 72))
+    far = _candidates(range(80, 400, 10), 24)
+    fig_box = fig.bbox
+    texts = [None] * len(pts)
+    for i in order:
+        color = colors[i] if colors is not None else "k"
+        t = ax.annotate(labels[i], xy[i], xytext=(0, 0), textcoords="offset points",
+                        fontsize=fontsize, color=color, annotation_clip=False, gid="method-label")  # fmt: skip
+        choice = None
+        for within, pool in ((frame, near), (frame, far), (fig_box, far), (None, far)):
+            for dx, dy, ha, va, r in pool:
+                t.set_position((dx, dy))
+                t.set_ha(ha)
+                t.set_va(va)
+                bb = t.get_window_extent(renderer)
+                if _within(bb, within) and _free(bb, placed):
+                    choice = (bb, r)
+                    break
+            if choice is not None:
+                break
+        if choice is None:  # nowhere free within 400 points (never seen): the last one tried
+            choice = (bb, r)
+        bb, r = choice
+        placed.append(bb)
+        texts[i] = t
+        if r > leader_pt:  # a leader line from the point to the nearest point of the box
+            x, y = pts[i]
+            ex, ey = min(max(x, bb.x0), bb.x1), min(max(y, bb.y0), bb.y1)
+            start = np.array([x, y]) + (np.array([ex, ey]) - [x, y]) * (rad / max(
+                np.hypot(ex - x, ey - y), 1e-9))  # fmt: skip
+            line = ax.transData.inverted().transform([start, [ex, ey]])
+            ax.plot(line[:, 0], line[:, 1], color=color, lw=0.5, alpha=0.8, clip_on=False,
+                    gid="leader-line")  # fmt: skip
+    return texts
+
+
+def _decades(lo: float, hi: float, least: float = 1.5) -> tuple[float, float]:
+    """(lo, hi) widened about its middle (in log) to span at least ``least`` decades."""
+    span = math.log10(hi / lo)
+    if span >= least:
+        return lo, hi
+    grow = 10 ** ((least - span) / 2)
+    return lo / grow, hi * grow
 
 
 def tradeoff_figure(comp):
-    """Every method as a point: gap to the certified bound [%] against computing time [s]."""
+    """Every method as a point: gap to the certified bound [%] against computing time [s], in
+    its style's colour and its class's marker; a time below TIME_FLOOR_S (a gap below
+    GAP_FLOOR_PCT) is drawn at the floor with a left (down) pointing marker, and the legend
+    says so; labels are placed so that they do not overlap (:func:`place_labels`)."""
     plt = _plt()
-    from .comparison import method_class
+    from matplotlib.lines import Line2D
 
-    fig, ax = plt.subplots(figsize=(8, 5))
-    markers = {"causal": "o", "look-ahead": "s", "full route": "^"}
-    drawn = 0
+    fig, ax = plt.subplots(figsize=(9, 5.2))
+    points, labels, colors = [], [], []
+    clamped_t = clamped_g = below = 0
+    left_out = []
     for r in comp.results:
         gap = r.gap_pct
         if gap is None or not r.feasible:
+            left_out.append(r.method)
             continue
-        kind = method_class(r.method, r.options).split(" p=")[0]
-        t = max(r.metrics["solve_time_s"], 1e-4)
+        style = method_style(r.method)
+        t_raw = r.metrics["solve_time_s"]
+        t = max(t_raw, TIME_FLOOR_S)
+        g = max(gap, GAP_FLOOR_PCT)
         label = plain_text(r.method)
         if gap < 0:  # below a certified bound: a bug somewhere, never hidden
             label += f" (BELOW THE BOUND: {gap:.2g} %)"
-            ax.scatter([t], [1e-4], marker="X", s=80, color="red")
+            marker, color, size, gid = "X", "red", 80, "below-bound"
+            below += 1
+        elif t_raw < TIME_FLOOR_S:
+            marker, color, size, gid = "<", style.color, 55, "clamped-time"
+            clamped_t += 1
+            clamped_g += gap < GAP_FLOOR_PCT
+        elif gap < GAP_FLOOR_PCT:
+            marker, color, size, gid = "v", style.color, 55, "clamped-gap"
+            clamped_g += 1
         else:
-            ax.scatter([t], [max(gap, 1e-4)], marker=markers.get(kind, "x"), s=40)
-        ax.annotate(label, (t, max(gap, 1e-4)), fontsize=7, xytext=(4, 3),
-                    textcoords="offset points")  # fmt: skip
-        drawn += 1
-    for kind, m in markers.items():
-        ax.scatter([], [], marker=m, color="0.3", label=kind)
-    if drawn:
+            marker, color, size, gid = style.marker, style.color, 40, "method-point"
+        ax.scatter([t], [g], marker=marker, s=size, color=color, zorder=3, gid=gid)
+        points.append((t, g))
+        labels.append(label)
+        colors.append(color)
+    handles = [Line2D([], [], ls="", marker=m, color="0.3", label=lab)
+               for lab, m, _, _ in CLASSES.values()]  # fmt: skip
+    if clamped_t:
+        handles.append(Line2D([], [], ls="", marker="<", color="0.3", markersize=7,
+                              label=f"< {_sci(TIME_FLOOR_S)} s, drawn at {_sci(TIME_FLOOR_S)}"))  # fmt: skip
+    if clamped_g:
+        handles.append(Line2D([], [], ls="", marker="v", color="0.3", markersize=7,
+                              label=f"< {_sci(GAP_FLOOR_PCT)} %, drawn at {_sci(GAP_FLOOR_PCT)}"))  # fmt: skip
+    if below:
+        handles.append(Line2D([], [], ls="", marker="X", color="red", label="below the bound"))
+    if points:
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ts, gs = np.array(points).T
+        # the floors are the least values drawn; 1.5 decades or more each, major ticks labelled
+        ax.set_xlim(*_decades(ts.min() / 2.5, ts.max() * 6))
+        ax.set_ylim(*_decades(gs.min() / 3, gs.max() * 4))
+        from matplotlib.ticker import NullFormatter
+
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.yaxis.set_minor_formatter(NullFormatter())
+        if clamped_t:
+            ax.axvline(TIME_FLOOR_S, color="0.6", lw=0.6, ls=":", zorder=1)
+        if clamped_g:
+            ax.axhline(GAP_FLOOR_PCT, color="0.6", lw=0.6, ls=":", zorder=1)
     else:
         ax.text(0.5, 0.5, "no feasible result with a gap to a bound\n(compare(..., bound=True))",
                 ha="center", va="center", transform=ax.transAxes)  # fmt: skip
     ax.set_xlabel("computing time [s] (planning and all decisions)")
-    ax.set_ylabel("gap to the lower bound [%]")
-    ax.legend(fontsize=8, title="what the method knows", title_fontsize=8)
+    ax.set_ylabel("gap to the certified lower bound [%]")
+    ax.legend(handles=handles, fontsize=8, title="what the method knows", title_fontsize=8,
+              loc="upper left", bbox_to_anchor=(1.01, 1.0))  # fmt: skip
     ax.grid(True, which="both", lw=0.3)
+    ax.set_title("gap to the bound against computing time")
     fig.tight_layout()
-    return fig
+    if points:
+        place_labels(ax, points, labels, colors=colors)
+    text = "Lower is closer to the optimum, further left is faster"
+    drawn = [r for r in comp.results if r.gap_pct is not None and r.feasible and r.gap_pct >= 0]
+    if drawn:
+        best = min(drawn, key=lambda r: (r.gap_pct, r.metrics["solve_time_s"]))
+        text += (f": {best.method} comes closest to the bound ({best.gap_pct:.3g} % in "
+                 f"{best.metrics['solve_time_s']:.3g} s)")  # fmt: skip
+    notes = []
+    if clamped_t:
+        notes.append(f"a time < {_sci(TIME_FLOOR_S)} s is drawn at {_sci(TIME_FLOOR_S)} "
+                     "(left-pointing marker)")  # fmt: skip
+    if clamped_g:
+        notes.append(f"a gap < {_sci(GAP_FLOOR_PCT)} % at {_sci(GAP_FLOOR_PCT)} (down-pointing "
+                     "marker)")  # fmt: skip
+    if left_out:
+        notes.append(f"not drawn (infeasible or without a bound): {_names(left_out)}")
+    text += "; " + "; ".join(notes) + "." if notes else "."
+    return _set_caption(fig, text)
 
 
 def track_figure(route):
@@ -201,16 +550,18 @@ def track_figure(route):
         fig.colorbar(sc, ax=ax, label="elevation [m]")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    return fig
+    return _set_caption(fig, "The route drawn from its GPX latitude and longitude, coloured by "
+                             "elevation: look for the climbs the battery and the SC must cover.")  # fmt: skip
 
 
-def comparison_figures(comp) -> dict:
-    """The comparison figures by key (see :data:`FIGURES`)."""
+def comparison_figures(comp, methods=None) -> dict:
+    """The comparison figures by key (see :data:`FIGURES`); ``methods`` chooses the methods of
+    the time series (:func:`select_results`), each figure's caption by :func:`caption`."""
     return {
         "demand": demand_figure(comp.problem),
-        "power": power_figure(comp),
-        "power_detail": power_figure(comp, window=detail_window(comp.problem)),
-        "soc": soc_figure(comp),
+        "power": power_figure(comp, methods=methods),
+        "power_detail": power_figure(comp, window=detail_window(comp.problem), methods=methods),
+        "soc": soc_figure(comp, methods=methods),
         "losses": losses_figure(comp),
         "tradeoff": tradeoff_figure(comp),
     }
