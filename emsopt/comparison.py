@@ -16,7 +16,10 @@ def _pct(name):
     return lambda m: None if m[name] is None else m[name] * 100.0
 
 
-#: The rows of thesis tables 3.3 to 3.5: (label, value from a Result's metrics, format).
+#: The rows of thesis tables 3.3 to 3.5 (label, value from a Result's metrics, format), and
+#: the gap to the certified bound every table of emsopt has. "Improvement [%]" is the thesis's
+#: row name (kept as the table's key); it is against battery only without recuperation, as
+#: :data:`IMPROVEMENT_NOTE` says in the printed table.
 THESIS_ROWS = (
     ("Initial battery SoC [%]", _pct("soc_batt_initial"), ".1f"),
     ("Final battery SoC [%]", _pct("soc_batt_final"), ".1f"),
@@ -25,18 +28,29 @@ THESIS_ROWS = (
     ("Maximal C-rate [1/h]", lambda m: m["c_rate_max"], ".3f"),
     ("C-rate standard deviation [1/h]", lambda m: m["c_rate_std"], ".3f"),
     ("Improvement [%]", lambda m: m["improvement_pct"], ".1f"),
+    ("Gap to the certified lower bound [%]", lambda m: m["gap_pct"], ".3f"),
     ("Maximal computing time per stage [s]", lambda m: m["decision_time_max_s"], ".2e"),
     ("Solve time [s]", lambda m: m["solve_time_s"], ".3f"),
     ("Final SC SoC [%]", _pct("soc_sc_final"), ".1f"),
     ("Status", lambda m: m["status"], "s"),
 )
 
+#: What improvement_pct is measured against, for every table that shows it.
+IMPROVEMENT_REFERENCE = "battery only without recuperation"
+IMPROVEMENT_NOTE = (
+    "Improvement: of the battery's SoC drop, against battery only without recuperation",
+    "(the run of battery_only_no_regen on the same problem)",
+)
+#: The widest line of the terminal tables (method names up to 27 characters).
+TERMINAL_WIDTH = 100
+
 
 def thesis_table(columns: dict):
     """Thesis-style table (tables 3.3 to 3.5): rows (method, quantity), one column per entry
     of ``columns`` (label -> list of Results). The per-stage computing time is that of a
     closed-loop policy's decisions (None for an open-loop plan, whose whole time is the solve
-    time); improvement is against battery only without recuperation."""
+    time); improvement is against battery only without recuperation (``df.attrs["notes"]``
+    says so), the gap against the certified lower bound (None where none was computed)."""
     import pandas as pd
 
     data = {}
@@ -46,22 +60,110 @@ def thesis_table(columns: dict):
     index = pd.MultiIndex.from_tuples(
         [(r.method, q) for r in first for q, _, _ in THESIS_ROWS], names=["method", "quantity"]
     )
-    return pd.DataFrame(data, index=index)
+    df = pd.DataFrame(data, index=index)
+    df.attrs["notes"] = {
+        "Improvement [%]": f"against {IMPROVEMENT_REFERENCE}",
+        "Gap to the certified lower bound [%]": "(objective - LB) / LB, LB the convex "
+        "relaxation's certified lower bound",
+    }
+    return df
+
+
+def _thesis_label(quantity: str) -> str:
+    return quantity + " *" if quantity == "Improvement [%]" else quantity
 
 
 def format_thesis_table(df, title: str) -> str:
-    """``thesis_table`` for a terminal: one block per method."""
+    """``thesis_table`` for a terminal: one block per method, the columns in groups that fit
+    :data:`TERMINAL_WIDTH`; a footnote says what the improvement is against."""
     formats = {q: f for q, _, f in THESIS_ROWS}
     labels = [str(c) for c in df.columns]
     width = max(10, *(len(x) + 2 for x in labels))
+    per_block = max(1, (TERMINAL_WIDTH - 40) // width)
     lines = [title]
-    for method in dict.fromkeys(df.index.get_level_values(0)):
-        lines.append(f"{method:<40}" + "".join(f"{x:>{width}}" for x in labels))
-        for quantity, row in df.loc[method].iterrows():
-            cells = []
-            for v in row:
-                cells.append("-" if v is None or v != v else format(v, formats[quantity]))
-            lines.append(f"  {quantity:<38}" + "".join(f"{c:>{width}}" for c in cells))
+    for start in range(0, len(labels), per_block):
+        cols = list(range(start, min(start + per_block, len(labels))))
+        if start:
+            lines.append("")
+        for method in dict.fromkeys(df.index.get_level_values(0)):
+            lines.append(f"{method:<40}" + "".join(f"{labels[j]:>{width}}" for j in cols))
+            for quantity, row in df.loc[method].iterrows():
+                cells = []
+                for j in cols:
+                    v = row.iloc[j]
+                    cells.append("-" if v is None or v != v else format(v, formats[quantity]))
+                lines.append(f"  {_thesis_label(quantity):<38}"
+                             + "".join(f"{c:>{width}}" for c in cells))  # fmt: skip
+    lines += ["* " + IMPROVEMENT_NOTE[0], "  " + IMPROVEMENT_NOTE[1]]
+    lines.append("Gap: (objective - LB) / LB against the certified lower bound LB of the convex "
+                 "relaxation")  # fmt: skip
+    return "\n".join(lines)
+
+
+def _fmt(v, fmt: str, scale: float = 1.0) -> str:
+    return "-" if v is None or v != v else format(v * scale, fmt)
+
+
+def _time(t) -> str:
+    """A computing time: three decimals, or two digits where that would read 0.000."""
+    return _fmt(t, ".1e" if t is not None and 0 < t < 5e-4 else ".3f")
+
+
+def format_terminal_table(name: str, results, bound_J: float | None) -> str:
+    """The comparison table for a terminal, in two blocks that each fit
+    :data:`TERMINAL_WIDTH` (for method names up to 27 characters): what each method knows,
+    its status, objective, gap and improvement and computing time; then the battery and the
+    SC. Footnotes say what the improvement is against and what the gap is."""
+    if not results:
+        return f"scenario {name}\n(no results)"
+    kinds = [method_class(r.method, r.options) for r in results]
+
+    def text_width(values, head):
+        return max(len(head), *(len(v) for v in values)) + 1
+
+    w_m = max(24, text_width([r.method for r in results], "method"))
+    w_k = text_width(kinds, "knows")
+    w_s = text_width([str(r.metrics["status"]) for r in results], "status")
+    first = (  # (header, unit, width, value)
+        ("objective", "[kWh]", 10, lambda m: _fmt(m["objective_J"], ".4f", 1 / 3.6e6)),
+        ("gap", "[%]", 9, lambda m: _fmt(m["gap_pct"], ".3f")),
+        ("improv.*", "[%]", 9, lambda m: _fmt(m["improvement_pct"], ".2f")),
+        ("time", "[s]", 10, lambda m: _time(m["solve_time_s"])),
+    )
+    second = (
+        ("SoC_B end", "[%]", 10, lambda m: _fmt(m["soc_batt_final"], ".3f", 100)),
+        ("dSoC_B", "[%]", 8, lambda m: _fmt(m["soc_batt_delta"], ".3f", 100)),
+        ("C mean", "[1/h]", 8, lambda m: _fmt(m["c_rate_mean"], ".3f")),
+        ("C max", "[1/h]", 8, lambda m: _fmt(m["c_rate_max"], ".3f")),
+        ("SoC_SC end", "[%]", 11, lambda m: _fmt(m["soc_sc_final"], ".2f", 100)),
+        ("brakes", "[kWh]", 8, lambda m: _fmt(m["friction_brake_J"], ".3f", 1 / 3.6e6)),
+    )
+    lines = [f"scenario {name}"]
+    for block, cols in enumerate((first, second)):
+        lead = [("method", w_m)] + ([("knows", w_k), ("status", w_s)] if block == 0 else [])
+        head = "".join(f"{h:<{w}}" for h, w in lead) + "".join(f"{h:>{w}}" for h, _, w, _ in cols)
+        units = " " * sum(w for _, w in lead) + "".join(f"{u:>{w}}" for _, u, w, _ in cols)
+        if block:
+            lines.append("")
+        lines += [head.rstrip(), units]
+        for r, kind in zip(results, kinds):
+            m = r.metrics
+            cells = [r.method] + ([kind, str(m["status"])] if block == 0 else [])
+            row = "".join(f"{c:<{w}}" for c, (_, w) in zip(cells, lead))
+            lines.append(row + "".join(f"{get(m):>{w}}" for _, _, w, get in cols))
+    lines += ["* " + IMPROVEMENT_NOTE[0], "  " + IMPROVEMENT_NOTE[1]]
+    if any(r.reference_soc_delta is None for r in results):
+        lines.append(
+            "  '-': the reference run is not feasible on this problem (or moves no charge)"
+        )
+    if bound_J is not None:
+        own = any(r.lower_bound_J is not None and r.lower_bound_J < bound_J for r in results)
+        lines.append(f"gap = (objective - LB) / LB, LB = {bound_J / 3.6e6:.4f} kWh: the certified "
+                     "lower bound (convex relaxation)")  # fmt: skip
+        lines.append("  on every feasible policy"
+                     + ("; a relaxation's own row: against its own bound" if own else ""))  # fmt: skip
+    else:
+        lines.append("gap: '-', no lower bound was computed (compare(..., bound=False))")
     return "\n".join(lines)
 
 
@@ -129,38 +231,11 @@ class Comparison:
         self.table.to_csv(path)
 
     def format_table(self) -> str:
-        """The table for a terminal (energies in kWh, SoC in %)."""
-        head = (
-            f"{'method':<24}{'knows':<18}{'status':<19}{'objective':>11}{'SoC_B end':>10}{'dSoC_B':>8}"
-            f"{'C mean':>8}{'C max':>8}{'SoC_SC end':>11}{'improv.':>9}{'brakes':>8}"
-            f"{'gap':>8}{'time':>9}"
-        )
-        units = (
-            f"{'':<24}{'':<18}{'':<19}{'[kWh]':>11}{'[%]':>10}{'[%]':>8}{'[1/h]':>8}{'[1/h]':>8}"
-            f"{'[%]':>11}{'[%]':>9}{'[kWh]':>8}{'[%]':>8}{'[s]':>9}"
-        )
-        lines = [f"scenario {self.problem.name}", head, units]
-        for r in self.results:
-            m = r.metrics
-
-            def opt(v, fmt):
-                return "-" if v is None else format(v, fmt)
-
-            lines.append(
-                f"{r.method:<24}{method_class(r.method, r.options):<18}{m['status']:<19}"
-                f"{m['objective_J'] / 3.6e6:>11.4f}"
-                f"{m['soc_batt_final'] * 100:>10.3f}{m['soc_batt_delta'] * 100:>8.3f}"
-                f"{m['c_rate_mean']:>8.3f}{m['c_rate_max']:>8.3f}{m['soc_sc_final'] * 100:>11.2f}"
-                f"{opt(m['improvement_pct'], '.2f'):>9}{m['friction_brake_J'] / 3.6e6:>8.3f}"
-                f"{opt(m['gap_pct'], '.3f'):>8}{m['solve_time_s']:>9.3f}"
-            )
-        if self.bound_J is not None:
-            own = any(r.lower_bound_J is not None and r.lower_bound_J < self.bound_J
-                      for r in self.results)  # fmt: skip
-            lines.append(f"gap = (objective - LB) / LB, LB = {self.bound_J / 3.6e6:.4f} kWh: the "
-                         "certified lower bound (convex relaxation) on every feasible policy"
-                         + ("; a relaxation's own row: against its own bound" if own else ""))  # fmt: skip
-        return "\n".join(lines)
+        """The table for a terminal (energies in kWh, SoC in %), in two blocks of at most 100
+        characters each (method names up to 28 characters): the objective and its gap, then
+        the battery and the SC. The improvement is against battery only without
+        recuperation, as the footnote says."""
+        return format_terminal_table(self.problem.name, self.results, self.bound_J)
 
     def thesis_table(self):
         """The thesis's table layout (tables 3.3 to 3.5) for this one problem."""
@@ -183,31 +258,43 @@ class Comparison:
 
         return write_report(self, path)
 
-    def plot(self):
-        """Battery power, SC power and both SoCs per method, over distance (or time)."""
+    def plot(self, methods=None):
+        """Demand, battery power and both SoCs over distance (or time), each method in its
+        fixed style (emsopt.figures.method_style); ``methods`` None draws the readable subset
+        (the baselines and the best of each class), "all" every method, a list those."""
         import matplotlib.pyplot as plt
 
-        from .figures import plain_text
+        from .figures import _set_caption, _shown_text, method_style, plain_text, select_results
 
         st = self.problem.stages
         x, xlabel = st.plot_axis()
+        shown = select_results(self, methods)
         fig, ax = plt.subplots(4, 1, figsize=(11, 10), sharex=True)
         ax[0].step(x[:-1], st.P_D / 1e3, where="post", color="k", lw=0.7)
         ax[0].set_ylabel("demand P_D [kW]")
         e_max = self.problem.supercapacitor.energy_max_j
-        for r in self.results:
-            name = plain_text(r.method)
-            ax[1].step(x[:-1], r["P_B"] / 1e3, where="post", lw=0.7, label=name)
-            ax[2].plot(x, r.soc * 100, lw=0.9, label=name)
-            ax[3].plot(x, r.e_sc / e_max * 100, lw=0.9, label=name)
+        for r in shown:
+            name, style = plain_text(r.method), method_style(r.method).line()
+            ax[1].step(x[:-1], r["P_B"] / 1e3, where="post", lw=0.8, label=name, **style)
+            ax[2].plot(x, r.soc * 100, lw=0.9, label=name, **style)
+            ax[3].plot(x, r.e_sc / e_max * 100, lw=0.9, label=name, **style)
+        lo, hi = (edge * 100 for edge in self.problem.soc_sc_window)
+        edges = [ax[3].axhline(v, color="0.45", ls="--", lw=0.8) for v in (lo, hi)]
+        edges[0].set_label(f"SC window {lo:g}..{hi:g} %")
         ax[1].set_ylabel("battery P_B [kW]")
         ax[2].set_ylabel("battery SoC [%]")
         ax[3].set_ylabel("SC SoC [%]")
         ax[3].set_xlabel(xlabel)
-        ax[1].legend(loc="upper right", fontsize=8)
-        ax[0].set_title(f"comparison on {plain_text(self.problem.name)}")
+        if shown:
+            ax[1].legend(loc="upper right", fontsize=8, ncol=min(3, len(shown)))
+        ax[3].legend(handles=edges[:1], loc="lower right", fontsize=8)
+        n_all = len(self.results)
+        more = "" if len(shown) == n_all else f", {len(shown)} of {n_all} methods"
+        ax[0].set_title(f"comparison on {plain_text(self.problem.name)}{more}")
         fig.tight_layout()
-        return fig
+        return _set_caption(fig, "The demand, the battery's power and both states of charge: look "
+                                 "at how each method flattens the battery's power by cycling the "
+                                 f"SC inside its window. {_shown_text(self, shown)}")  # fmt: skip
 
 
 def _check_options(names, per_method_options):
