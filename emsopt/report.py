@@ -73,6 +73,7 @@ figcaption { font-size: 0.9em; color: #444; margin-top: 0.3em; }
 #ex-panels { position: relative; touch-action: none; user-select: none; }
 #ex-panels svg { display: block; width: 100%; height: auto; cursor: crosshair; }
 #ex-panels svg text { font-size: 11px; fill: #333; }
+#selftest { white-space: pre-wrap; word-break: break-all; }
 .ex-xlabel { text-align: center; font-size: 0.85em; color: #333; }
 #ex-select { position: absolute; top: 0; bottom: 0; background: rgba(70, 130, 180, 0.18);
              border: 1px solid rgba(70, 130, 180, 0.6); display: none; pointer-events: none; }
