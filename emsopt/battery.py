@@ -17,15 +17,54 @@ class Battery:
 
     Parameters are per cell where the name says so; pack values are derived:
     Voc_pack = n_series Voc_cell, R_pack = n_series / n_parallel R_cell, Q_pack = n_parallel Q_cell.
+    The open-circuit voltage and the resistance are tables over SoC, interpolated linearly.
 
-    Args:
-        cells_series, cells_parallel: pack arrangement [-].
-        cell_capacity_ah: cell capacity [A h].
-        soc_breakpoints: SoC grid of the tables, fractions in [0, 1], increasing.
-        cell_ocv_v: cell open-circuit voltage at each breakpoint [V].
-        cell_resistance_ohm: cell internal resistance at each breakpoint [Ohm].
-        max_discharge_current_a, max_charge_current_a: pack current limits [A], both > 0.
-        soc_min, soc_max: the allowed SoC window (fractions).
+    Parameters
+    ----------
+    cells_series : int
+        Cells in series in the pack [-], 1 to ``MAX_CELLS``.
+    cells_parallel : int
+        Parallel strings of the pack [-], 1 to ``MAX_CELLS``.
+    cell_capacity_ah : float
+        Cell capacity [A h], > 0.
+    soc_breakpoints : array_like
+        SoC grid of the tables [-]: fractions in [0, 1], strictly increasing, at least 2.
+    cell_ocv_v : array_like
+        Cell open-circuit voltage at each breakpoint [V], > 0.
+    cell_resistance_ohm : array_like
+        Cell internal resistance at each breakpoint [Ohm], > 0.
+    max_discharge_current_a : float
+        Pack discharge current limit [A], > 0.
+    max_charge_current_a : float
+        Pack charge current limit [A], > 0.
+    soc_min : float, default 0.1
+        Lower end of the allowed SoC window [-] (fraction).
+    soc_max : float, default 1.0
+        Upper end of the allowed SoC window [-] (fraction), > ``soc_min``.
+    name : str, default "battery"
+        A label (not compared).
+
+    Raises
+    ------
+    InvalidParameterError
+        For a value that is not valid (not a number, out of range, a table of the wrong
+        length or not increasing, an inverted SoC window); the message names the field.
+
+    See Also
+    --------
+    Supercapacitor, Converter, Powertrain
+
+    Examples
+    --------
+    >>> from emsopt import Battery
+    >>> pack = Battery(cells_series=100, cells_parallel=2, cell_capacity_ah=50.0,
+    ...                soc_breakpoints=[0.0, 1.0], cell_ocv_v=[3.2, 4.1],
+    ...                cell_resistance_ohm=[0.002, 0.001], max_discharge_current_a=300.0,
+    ...                max_charge_current_a=150.0)
+    >>> pack.capacity_ah
+    100.0
+    >>> float(pack.ocv(0.5))
+    365.0
     """
 
     cells_series: int
@@ -94,11 +133,33 @@ class Battery:
         return self.cells_series / self.cells_parallel * self.cell_resistance_ohm
 
     def ocv(self, soc):
-        """Pack open-circuit voltage [V] at SoC (fraction), linear in the table."""
+        """Pack open-circuit voltage at a SoC, linear in the table.
+
+        Parameters
+        ----------
+        soc : float or array_like
+            Battery SoC [-] (fraction); clamped to the table's ends.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            Pack open-circuit voltage [V], of the shape of ``soc``.
+        """
         return np.interp(soc, self.soc_breakpoints, self.ocv_table_v)
 
     def resistance(self, soc):
-        """Pack internal resistance [Ohm] at SoC (fraction), linear in the table."""
+        """Pack internal resistance at a SoC, linear in the table.
+
+        Parameters
+        ----------
+        soc : float or array_like
+            Battery SoC [-] (fraction); clamped to the table's ends.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            Pack internal resistance [Ohm], of the shape of ``soc``.
+        """
         return np.interp(soc, self.soc_breakpoints, self.resistance_table_ohm)
 
     @property
@@ -108,8 +169,16 @@ class Battery:
         return float(np.trapezoid(self.ocv(soc), soc) * self.capacity_as)
 
     def kernel_args(self):
-        """The battery's tables and limits as dp2d's kernels take them (the plant itself takes
-        problem.plant, physics.PlantParameters)."""
+        """The battery's tables and limits as dp2d's kernels take them.
+
+        The plant itself takes ``problem.plant`` (physics.PlantParameters).
+
+        Returns
+        -------
+        tuple
+            ``(soc_breakpoints, ocv_table_v [V], resistance_table_ohm [Ohm], capacity_as
+            [A s], max_discharge_current_a [A], max_charge_current_a [A])``.
+        """
         return (
             self.soc_breakpoints,
             self.ocv_table_v,
@@ -120,7 +189,25 @@ class Battery:
         )
 
     def with_window(self, soc_min: float, soc_max: float) -> "Battery":
-        """A copy with another SoC window."""
+        """A copy with another SoC window.
+
+        Parameters
+        ----------
+        soc_min : float
+            Lower end of the new SoC window [-] (fraction).
+        soc_max : float
+            Upper end of the new SoC window [-] (fraction), > ``soc_min``.
+
+        Returns
+        -------
+        Battery
+            The same pack with the window ``soc_min`` .. ``soc_max``.
+
+        Raises
+        ------
+        InvalidParameterError
+            For a value outside [0, 1] or an inverted window.
+        """
         from dataclasses import replace
 
         return replace(self, soc_min=soc_min, soc_max=soc_max)

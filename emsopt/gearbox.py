@@ -18,6 +18,23 @@ class Gearbox:
 
     Motor speed omega = v i_0 i_s / r_t; the shaft power is P_wheel / eta_t when driving and
     P_wheel eta_t when braking. The gear is chosen per stage (see powertrain.Powertrain.demand).
+
+    Parameters
+    ----------
+    ratios : array_like
+        Gear ratios i_s [-], each > 0; 1 to ``MAX_GEARS`` (32) gears.
+    final_drive : float
+        Final drive ratio i_0 [-], > 0.
+    efficiency : float
+        Transmission efficiency eta_t [-], in [0.001, 1].
+    name : str, default "gearbox"
+        A label (not compared).
+
+    Raises
+    ------
+    InvalidParameterError
+        For a value that is not valid (a ratio <= 0, more than ``MAX_GEARS`` gears, an
+        efficiency outside [0.001, 1]); the message names the field.
     """
 
     ratios: np.ndarray
@@ -37,5 +54,5 @@ class Gearbox:
 
     @property
     def total_ratios(self) -> np.ndarray:
-        """i_0 i_s for every gear."""
+        """Overall ratio i_0 i_s of every gear [-]."""
         return self.final_drive * self.ratios

@@ -14,21 +14,47 @@ from .errors import InvalidParameterError
 class Motor:
     """Motor plus inverter (seed section 2.2.5, eqs. 2.23 and 2.24).
 
-    The efficiency map is a grid over |torque| x speed, interpolated bilinearly; the same
+    The efficiency map is a grid over ``abs(torque)`` x speed, interpolated bilinearly; the same
     efficiency is used motoring (P_elec = P_mech / eta) and generating (P_elec = P_mech eta).
     Build it from a measured map, or from the parametric loss model with :meth:`from_loss_model`.
 
-    Args:
-        peak_torque_nm, peak_power_w: the peak (short-time) motoring envelope
-            T_max(omega) = min(T_peak, P_peak / omega).
-        continuous_torque_nm, continuous_power_w: the continuous envelope; exceeding it is
-            allowed and reported (time above the continuous rating), not an error.
-        max_speed_rad_s: motor speed limit [rad/s].
-        peak_generating_power_w: generating envelope min(T_peak, P_gen / omega) [W].
-        regeneration_fraction: share of the wheel braking power the motor may take (driven axle,
-            stability); the rest goes to the friction brakes.
-        map_torque_nm, map_speed_rad_s: grid of the efficiency map; map_efficiency has shape
-            (len(map_torque_nm), len(map_speed_rad_s)), values in (0, 1].
+    Parameters
+    ----------
+    peak_torque_nm : float
+        Peak (short-time) torque T_peak [N m], > 0: with ``peak_power_w`` the peak motoring
+        envelope T_max(omega) = min(T_peak, P_peak / omega).
+    peak_power_w : float
+        Peak (short-time) motoring power P_peak [W], > 0.
+    continuous_torque_nm : float
+        Continuous torque T_cont [N m], 0 < T_cont <= T_peak: with ``continuous_power_w`` the
+        continuous envelope; exceeding it is allowed and reported (time above the continuous
+        rating), not an error.
+    continuous_power_w : float
+        Continuous power P_cont [W], 0 < P_cont <= P_peak.
+    max_speed_rad_s : float
+        Motor speed limit [rad/s], > 0.
+    peak_generating_power_w : float
+        Peak generating power P_gen [W], > 0: the generating envelope
+        min(T_peak, P_gen / omega).
+    regeneration_fraction : float
+        Share of the wheel braking power the motor may take [-], in [0, 1] (driven axle,
+        stability); the rest goes to the friction brakes.
+    map_torque_nm : array_like
+        Torque grid of the efficiency map [N m], strictly increasing.
+    map_speed_rad_s : array_like
+        Speed grid of the efficiency map [rad/s], strictly increasing.
+    map_efficiency : array_like
+        Efficiency map [-] of shape (len(map_torque_nm), len(map_speed_rad_s)), values in
+        (0, 1].
+    name : str, default "motor"
+        A label (not compared).
+
+    Raises
+    ------
+    InvalidParameterError
+        For a value that is not valid (not a positive number, a continuous rating above the
+        peak, a fraction outside [0, 1], a grid that does not increase, a map of the wrong
+        shape or with a value outside (0, 1]); the message names the field.
     """
 
     peak_torque_nm: float
@@ -94,11 +120,42 @@ class Motor:
         points: int = 41,
         **limits,
     ) -> "Motor":
-        """Motor whose map comes from the loss model
+        """Motor whose map comes from a parametric loss model.
+
         P_loss = k_cu T^2 + k_fe omega + k_w omega^3 + P_0, eta = T omega / (T omega + P_loss),
         tabulated on a points x points grid over [0, T_peak] x [0, omega_max]. At zero torque or
         speed, where eta -> 0, the grid holds the value of the nearest interior point, so that
-        the map stays finite (P_elec -> 0 as P_mech -> 0)."""
+        the map stays finite (P_elec -> 0 as P_mech -> 0).
+
+        Parameters
+        ----------
+        copper_loss_w_per_nm2 : float
+            Copper loss coefficient k_cu [W/(N m)^2], >= 0.
+        iron_loss_w_s_per_rad : float
+            Iron loss coefficient k_fe [W s/rad], >= 0.
+        windage_loss_w_s3_per_rad3 : float
+            Windage loss coefficient k_w [W s^3/rad^3], >= 0.
+        constant_loss_w : float
+            Constant loss P_0 [W], >= 0.
+        points : int, default 41
+            Grid points along each axis of the map [-].
+        **limits
+            The other arguments of :class:`Motor` (``peak_torque_nm``, ``peak_power_w``,
+            ``continuous_torque_nm``, ``continuous_power_w``, ``max_speed_rad_s``,
+            ``peak_generating_power_w``, ``regeneration_fraction``, optionally ``name``), in
+            the units of the class's Parameters.
+
+        Returns
+        -------
+        Motor
+            The motor with the tabulated map.
+
+        Raises
+        ------
+        InvalidParameterError
+            For a negative or non-numeric loss coefficient, or a value of ``limits`` that the
+            class refuses; the message names the field.
+        """
         for key, value in (
             ("copper_loss_w_per_nm2", copper_loss_w_per_nm2),
             ("iron_loss_w_s_per_rad", iron_loss_w_s_per_rad),
@@ -126,7 +183,20 @@ class Motor:
         return cls(map_torque_nm=tq, map_speed_rad_s=sp, map_efficiency=eta, **limits)
 
     def efficiency(self, torque_nm, speed_rad_s):
-        """eta_m at (|torque|, speed), bilinear in the map, clamped to the map's range."""
+        """Efficiency eta_m at (``abs(torque)``, speed), bilinear in the map.
+
+        Parameters
+        ----------
+        torque_nm : float or array_like
+            Motor torque [N m], any sign; its magnitude is clamped to the map's range.
+        speed_rad_s : float or array_like
+            Motor speed [rad/s], clamped to the map's range.
+
+        Returns
+        -------
+        numpy.ndarray
+            Efficiency [-], broadcast over the arguments.
+        """
         t = np.clip(
             np.abs(np.asarray(torque_nm, float)), self.map_torque_nm[0], self.map_torque_nm[-1]
         )
@@ -146,16 +216,49 @@ class Motor:
         )
 
     def torque_limit(self, speed_rad_s):
-        """Peak motoring torque [N m] at speed: min(T_peak, P_peak / omega)."""
+        """Peak motoring torque at a speed: min(T_peak, P_peak / omega).
+
+        Parameters
+        ----------
+        speed_rad_s : float or array_like
+            Motor speed omega [rad/s] (floored at 1e-9 rad/s).
+
+        Returns
+        -------
+        numpy.ndarray
+            Peak motoring torque [N m].
+        """
         w = np.maximum(np.asarray(speed_rad_s, float), 1e-9)
         return np.minimum(self.peak_torque_nm, self.peak_power_w / w)
 
     def generating_torque_limit(self, speed_rad_s):
-        """Peak generating torque magnitude [N m] at speed: min(T_peak, P_gen / omega)."""
+        """Peak generating torque magnitude at a speed: min(T_peak, P_gen / omega).
+
+        Parameters
+        ----------
+        speed_rad_s : float or array_like
+            Motor speed omega [rad/s] (floored at 1e-9 rad/s).
+
+        Returns
+        -------
+        numpy.ndarray
+            Peak generating torque magnitude [N m] (>= 0).
+        """
         w = np.maximum(np.asarray(speed_rad_s, float), 1e-9)
         return np.minimum(self.peak_torque_nm, self.peak_generating_power_w / w)
 
     def continuous_torque_limit(self, speed_rad_s):
-        """Continuous torque [N m] at speed: min(T_cont, P_cont / omega)."""
+        """Continuous torque at a speed: min(T_cont, P_cont / omega).
+
+        Parameters
+        ----------
+        speed_rad_s : float or array_like
+            Motor speed omega [rad/s] (floored at 1e-9 rad/s).
+
+        Returns
+        -------
+        numpy.ndarray
+            Continuous torque [N m].
+        """
         w = np.maximum(np.asarray(speed_rad_s, float), 1e-9)
         return np.minimum(self.continuous_torque_nm, self.continuous_power_w / w)

@@ -26,8 +26,38 @@ from .vehicle import Vehicle
 
 @dataclass(frozen=True)
 class Powertrain:
-    """Everything the plant and the demand need: body, gearbox, motor, both stores, converter
-    and the auxiliary load [W]."""
+    """Everything the plant and the demand need.
+
+    Body, gearbox, motor, both stores, converter and the auxiliary load [W]. Usually built
+    from a parameter set (:meth:`ParameterSet.to_powertrain`).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        The body (road load).
+    gearbox : Gearbox
+        Gear ratios, final drive and transmission efficiency.
+    motor : Motor
+        Traction motor with inverter.
+    battery : Battery
+        The battery pack.
+    supercapacitor : Supercapacitor
+        The SC bank.
+    converter : Converter
+        The DC/DC converter between the SC bank and the DC bus.
+    auxiliary_power_w : float
+        Auxiliary load at the DC bus [W], >= 0, constant over the route.
+    name : str, default "powertrain"
+        A label.
+    sources : dict, optional
+        Where each value came from, by section and key (a parameter set's sources); not
+        compared.
+
+    Raises
+    ------
+    InvalidParameterError
+        For an ``auxiliary_power_w`` that is not a finite number >= 0.
+    """
 
     vehicle: Vehicle
     gearbox: Gearbox
@@ -49,17 +79,44 @@ class Powertrain:
     def demand(self, *, v, v_road, a, theta, ds, dt, cap_demand=False, stage_offset=None):
         """DC-bus demand of stages (arrays over stages).
 
-        Args:
-            v: stage speed ds/dt [m/s] (motor speed, power = force x v).
-            v_road: speed for the aerodynamic drag [m/s] (equal to v except in the
-                position-based "average" mode).
-            a: v dv/ds [m/s2]; theta: grade [rad]; ds [m]; dt [s].
-            cap_demand: cap traction beyond the motor's peak instead of raising.
-            stage_offset: positions [m] used in error messages.
+        In each stage the gear is the one of least electric power within the motor's torque
+        and speed limits (module docstring). All arguments are keyword-only.
 
-        Returns a dict of arrays: P_wheel, P_motor (electric, bus side), P_D, P_friction_wheel,
-        P_cut (wheel power cut by cap_demand), gear (-1 at standstill), torque, speed,
-        efficiency, over_continuous.
+        Parameters
+        ----------
+        v : numpy.ndarray
+            Stage speed ds/dt [m/s] (motor speed, power = force x v).
+        v_road : numpy.ndarray
+            Speed for the aerodynamic drag [m/s] (equal to v except in the position-based
+            "average" mode).
+        a : numpy.ndarray
+            Acceleration term v dv/ds [m/s2].
+        theta : numpy.ndarray
+            Grade [rad].
+        ds : numpy.ndarray
+            Stage length [m] (0: a standstill stage).
+        dt : numpy.ndarray
+            Stage duration [s].
+        cap_demand : bool, default False
+            Cap traction beyond the motor's peak instead of raising.
+        stage_offset : numpy.ndarray, optional
+            Stage positions [m], used in error messages.
+
+        Returns
+        -------
+        dict of numpy.ndarray
+            One array per stage quantity: ``P_wheel`` [W], ``P_motor`` [W] (electric, bus
+            side), ``P_aux`` [W], ``P_D`` [W] (P_motor + P_aux), ``P_friction_wheel`` [W],
+            ``P_cut`` [W] (wheel power cut by cap_demand), ``gear`` (index, -1 at standstill),
+            ``torque`` [N m], ``speed`` [rad/s], ``efficiency`` [-], ``over_continuous``
+            (bool: motor above its continuous rating).
+
+        Raises
+        ------
+        VehicleLimitError
+            Where a stage needs a motor speed beyond the maximum in every gear, or (without
+            ``cap_demand``) more traction power than the motor's peak delivers; the message
+            names the stage, its position and the shortfall.
         """
         veh, gb, mot = self.vehicle, self.gearbox, self.motor
         moving = ds > 0

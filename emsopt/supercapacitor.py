@@ -19,11 +19,32 @@ class Supercapacitor:
     the window soc_min..soc_max is the energy window, i.e. a voltage window
     V_rated sqrt(soc_min) .. V_rated sqrt(soc_max).
 
-    Args:
-        cells_series, cells_parallel: bank arrangement [-].
-        cell_capacitance_f: [F]; cell_esr_ohm: [Ohm]; cell_rated_voltage_v: [V].
-        max_current_a: bank current limit [A] (charge and discharge).
-        soc_min, soc_max: energy-based SoC window (fractions), soc_min > 0.
+    Parameters
+    ----------
+    cells_series : int
+        Cells in series in the bank [-], 1 to ``MAX_CELLS``.
+    cells_parallel : int
+        Parallel strings of the bank [-], 1 to ``MAX_CELLS``.
+    cell_capacitance_f : float
+        Cell capacitance [F], > 0.
+    cell_esr_ohm : float
+        Cell equivalent series resistance [Ohm], > 0.
+    cell_rated_voltage_v : float
+        Cell rated voltage [V], > 0.
+    max_current_a : float
+        Bank current limit [A] (charge and discharge), > 0.
+    soc_min : float, default 0.25
+        Lower end of the energy-based SoC window [-] (fraction), > 0.
+    soc_max : float, default 1.0
+        Upper end of the energy-based SoC window [-] (fraction), > ``soc_min``.
+    name : str, default "supercapacitor"
+        A label (not compared).
+
+    Raises
+    ------
+    InvalidParameterError
+        For a value that is not valid (not a number, out of range, ``soc_min`` = 0, an
+        inverted window); the message names the field.
     """
 
     cells_series: int
@@ -85,13 +106,53 @@ class Supercapacitor:
         return self.soc_max * self.energy_max_j
 
     def voltage(self, energy_j):
-        """Internal voltage [V] at energy [J]."""
+        """Internal voltage of the bank at a stored energy.
+
+        Parameters
+        ----------
+        energy_j : float or array_like
+            Stored energy [J], >= 0.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            Internal (open-circuit) voltage sqrt(2 E / C) [V].
+        """
         return sc_voltage(energy_j, self.capacitance_f)
 
     def energy(self, soc):
-        """Energy [J] at energy-based SoC (fraction)."""
+        """Stored energy at an energy-based SoC.
+
+        Parameters
+        ----------
+        soc : float or array_like
+            Energy-based SoC [-] (fraction).
+
+        Returns
+        -------
+        float or numpy.ndarray
+            Energy soc E_max [J].
+        """
         return soc * self.energy_max_j
 
     def with_window(self, soc_min: float, soc_max: float) -> "Supercapacitor":
-        """A copy with another SoC window."""
+        """A copy with another SoC window.
+
+        Parameters
+        ----------
+        soc_min : float
+            Lower end of the new energy-based SoC window [-] (fraction), > 0.
+        soc_max : float
+            Upper end of the new window [-] (fraction), > ``soc_min``.
+
+        Returns
+        -------
+        Supercapacitor
+            The same bank with the window ``soc_min`` .. ``soc_max``.
+
+        Raises
+        ------
+        InvalidParameterError
+            For a value outside (0, 1] or an inverted window.
+        """
         return replace(self, soc_min=soc_min, soc_max=soc_max)

@@ -20,6 +20,30 @@ class Vehicle:
     Road load at the wheel (architecture.md section 3; rolling resistance only while moving):
     F = rho/2 A_f C_d v^2 + M g (mu_r cos theta + sin theta) + M (1 + delta) v dv/ds,
     P_wheel = F v.
+
+    Parameters
+    ----------
+    mass_kg : float
+        Vehicle mass M [kg], within ``limits.MASS_RANGE_KG`` (1 kg to 1e6 kg).
+    frontal_area_m2 : float
+        Frontal area A_f [m2], > 0.
+    drag_coefficient : float
+        Aerodynamic drag coefficient C_d [-], >= 0.
+    rolling_coefficient : float
+        Rolling resistance coefficient mu_r [-], >= 0.
+    air_density_kg_m3 : float
+        Air density rho [kg/m3], > 0.
+    rotating_mass_factor : float
+        Rotating mass factor delta [-], >= 0: the rotating inertia as a share of the mass.
+    tyre_radius_m : float
+        Tyre (rolling) radius r_t [m], > 0.
+    name : str, default "vehicle"
+        A label (not compared).
+
+    Raises
+    ------
+    InvalidParameterError
+        For a value that is not a finite number in its range; the message names the field.
     """
 
     mass_kg: float
@@ -44,8 +68,25 @@ class Vehicle:
             set_(self, key, check.positive(f"vehicle {key}", getattr(self, key), allow_zero=True))
 
     def traction_force(self, v, a, theta, moving):
-        """Force at the wheels [N] for mean speed v [m/s], v dv/ds = a [m/s2], grade theta [rad];
-        rolling resistance where ``moving`` is true."""
+        """Force at the wheels (the road load of the class docstring).
+
+        Parameters
+        ----------
+        v : float or array_like
+            Mean speed [m/s] (for the aerodynamic drag).
+        a : float or array_like
+            Acceleration term v dv/ds [m/s2].
+        theta : float or array_like
+            Road grade angle [rad].
+        moving : bool or array_like of bool
+            Where true, rolling resistance is counted.
+
+        Returns
+        -------
+        numpy.ndarray
+            Traction force at the wheels [N] (> 0: driving, < 0: braking), broadcast over the
+            arguments.
+        """
         v = np.asarray(v, float)
         drag = 0.5 * self.air_density_kg_m3 * self.frontal_area_m2 * self.drag_coefficient * v**2
         mg = self.mass_kg * GRAVITY_M_S2
