@@ -46,9 +46,30 @@ MAX_FILE_BYTES = 256 * 2**20
 
 
 def read_bytes(path, what: str) -> bytes:
-    """The bytes of an input file, at most MAX_FILE_BYTES (read no further than one byte past
-    it, so a device or a huge file costs nothing): InvalidParameterError naming the file
-    beyond; OSError as the caller's to report."""
+    """The bytes of an input file, at most MAX_FILE_BYTES.
+
+    The file is read no further than one byte past the limit, so a device or a huge file
+    costs nothing.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+    what : str
+        What the file is ("CSV route", "scenario", ...), for the message.
+
+    Returns
+    -------
+    bytes
+        The file's content.
+
+    Raises
+    ------
+    InvalidParameterError
+        Naming the file, where it is larger than ``MAX_FILE_BYTES``.
+    OSError
+        Where the file cannot be opened or read (the caller's to report).
+    """
     from pathlib import Path
 
     with open(Path(path), "rb") as fh:
@@ -62,8 +83,28 @@ def read_bytes(path, what: str) -> bytes:
 
 
 def read_text(path, what: str) -> str:
-    """read_bytes decoded as UTF-8 (a byte-order mark accepted); InvalidParameterError naming
-    the file and the first bad byte otherwise."""
+    """:func:`read_bytes` decoded as UTF-8 (a byte-order mark accepted).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+    what : str
+        What the file is ("CSV route", "scenario", ...), for the message.
+
+    Returns
+    -------
+    str
+        The file's text.
+
+    Raises
+    ------
+    InvalidParameterError
+        Naming the file, where it is larger than ``MAX_FILE_BYTES``, or naming the file and
+        the first bad byte, where it is not UTF-8.
+    OSError
+        Where the file cannot be opened or read (the caller's to report).
+    """
     data = read_bytes(path, what)
     try:
         return data.decode("utf-8-sig")
@@ -75,8 +116,32 @@ def read_text(path, what: str) -> str:
 
 
 def check_size(key: str, size: float, limit: int, what: str, hint: str = "") -> int:
-    """``size`` as an int, or InvalidParameterError naming ``key``, the size and the limit
-    (``what``: what is counted, ``hint``: how to stay within it)."""
+    """A size derived from input, checked against a limit before anything is allocated.
+
+    Parameters
+    ----------
+    key : str
+        The input key the size comes from, named in the message.
+    size : int or float
+        The size the input would make (a float may be infinite or NaN, both refused).
+    limit : int
+        The largest size allowed (one of this module's ``MAX_*`` constants, named in the
+        message, or any other number).
+    what : str
+        What is counted ("position stages", "seeds", ...).
+    hint : str, optional
+        How to stay within the limit, appended to the message.
+
+    Returns
+    -------
+    int
+        ``size`` as an int.
+
+    Raises
+    ------
+    InvalidParameterError
+        Naming ``key``, the size and the limit, where ``size`` is beyond ``limit``.
+    """
     too_big = size > limit if isinstance(size, int) else (not math.isfinite(size) or size > limit)
     if too_big:
         if isinstance(size, int):
@@ -94,8 +159,28 @@ def check_size(key: str, size: float, limit: int, what: str, hint: str = "") -> 
 
 
 def check_range(what: str, values, low: float, high: float, unit: str, source: str = "") -> None:
-    """Every value within [low, high], else InvalidRouteError naming the first bad index and
-    value (``source``: the file or route, put in front)."""
+    """Check that every value is within [low, high].
+
+    Parameters
+    ----------
+    what : str
+        What the values are ("speed", "grade", ...), for the message.
+    values : array_like
+        The values, flattened (NaN is out of range).
+    low : float
+        Smallest valid value, in ``unit``.
+    high : float
+        Largest valid value, in ``unit``.
+    unit : str
+        The values' unit, for the message.
+    source : str, optional
+        The file or route, put in front of the message.
+
+    Raises
+    ------
+    InvalidRouteError
+        Naming the first bad index and value, and the valid range.
+    """
     a = np.asarray(values, dtype=float).ravel()
     with np.errstate(invalid="ignore"):
         bad = np.flatnonzero(~((a >= low) & (a <= high)))

@@ -36,18 +36,66 @@ CYCLE_ALIASES = {
 
 
 def bundled_names(folder: str, suffix: str) -> list[str]:
-    """Names of the files with ``suffix`` in emsopt/data/<folder>, without the suffix."""
+    """Names of the files with ``suffix`` in emsopt/data/<folder>, without the suffix.
+
+    Parameters
+    ----------
+    folder : str
+        The folder of emsopt/data ("cycles", "parameters", "scenarios").
+    suffix : str
+        The file suffix (".csv", ".toml").
+
+    Returns
+    -------
+    list of str
+        The names, sorted.
+    """
     base = resources.files("emsopt") / "data" / folder
     return sorted(p.name[: -len(suffix)] for p in base.iterdir() if p.name.endswith(suffix))
 
 
 def bundled_cycles() -> list[str]:
-    """Names of the drive cycles shipped with emsopt (see emsopt/data/cycles/README.md)."""
+    """Names of the drive cycles shipped with emsopt (see emsopt/data/cycles/README.md).
+
+    Returns
+    -------
+    list of str
+        The names :func:`load_cycle` takes, sorted.
+
+    Examples
+    --------
+    >>> import emsopt
+    >>> "udds" in emsopt.bundled_cycles()
+    True
+    """
     return bundled_names("cycles", ".csv")
 
 
 def load_cycle(name: str) -> Route:
-    """A bundled drive cycle by name (``emsopt.readers.bundled_cycles()`` lists them)."""
+    """A bundled drive cycle by name (``emsopt.readers.bundled_cycles()`` lists them).
+
+    Parameters
+    ----------
+    name : str
+        A bundled cycle's name, or an alias (``vecto-urban``, ``vecto_urban``, ``wltc``,
+        ``wltc3b``).
+
+    Returns
+    -------
+    Route
+        The cycle as a route, named by the cycle.
+
+    Raises
+    ------
+    UnknownNameError
+        For a name that is not a bundled cycle (the message lists them).
+
+    Examples
+    --------
+    >>> import emsopt
+    >>> emsopt.load_cycle("wltc").name
+    'wltc_class3b'
+    """
     key = CYCLE_ALIASES.get(name, name)
     names = bundled_cycles()
     if key not in names:
@@ -68,11 +116,44 @@ def from_cycle(
 ) -> Route:
     """A route from a drive cycle sampled in time.
 
-    Args:
-        time_s: sample times [s], strictly increasing.
-        speed_mps: speed at each sample [m/s], >= 0.
-        grade: rise over run at each sample (0.05 = 5 %), optional.
-        elevation_m: elevation at each sample [m], optional (not with grade).
+    Distance by the trapezoid rule (exact for constant acceleration between samples); a run
+    of zero-speed samples becomes one stop with its dwell time; the grade is converted with
+    atan (module docstring).
+
+    Parameters
+    ----------
+    time_s : array_like
+        Sample times [s], strictly increasing, at least 2.
+    speed_mps : array_like
+        Speed at each sample [m/s], >= 0.
+    grade : array_like, optional
+        Rise over run at each sample [-] (0.05 = 5 %).
+    elevation_m : array_like, optional
+        Elevation at each sample [m] (not with grade). Without either, the route is flat.
+    name : str, default "cycle"
+        The route's name, also put in front of error messages.
+    source : str, optional
+        Where the cycle came from.
+
+    Returns
+    -------
+    Route
+        The route along the road.
+
+    Raises
+    ------
+    InvalidRouteError
+        For samples that are not a physical cycle (fewer than 2, lengths that differ, a value
+        that is not finite or out of range, time that does not increase, a negative speed,
+        both grade and elevation, a vehicle that never moves); the message names the index
+        and the value.
+
+    Examples
+    --------
+    >>> from emsopt import from_cycle
+    >>> route = from_cycle([0, 1, 2, 3], [0.0, 2.0, 2.0, 0.0], grade=[0.0, 0.02, 0.02, 0.0])
+    >>> route.length_m
+    4.0
     """
     t = _column("time_s", time_s)
     v = _column("speed_mps", speed_mps)
@@ -151,7 +232,33 @@ def _collapse_standstill(s, v, z, dt, *, name, source) -> Route:
 # CSV
 # --------------------------------------------------------------------------------------------
 def read_csv(path, *, name: str | None = None) -> Route:
-    """A route from a CSV file (columns as in the module docstring)."""
+    """A route from a CSV file (columns as in the module docstring).
+
+    ``time_s`` + speed is a drive cycle (read as :func:`from_cycle` does), ``distance_m`` or
+    ``distance_km`` + speed a profile along the road (read as :func:`from_profile` does).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The CSV file (at most ``limits.MAX_FILE_BYTES``, UTF-8).
+    name : str, optional
+        The route's name (default: the file's stem).
+
+    Returns
+    -------
+    Route
+        The route.
+
+    Raises
+    ------
+    InvalidRouteError
+        For a file that cannot be read or is not a route (no header of known columns, an
+        unknown or repeated column, a field that is not a number, no speed column, both
+        grade and elevation, ...), or a route that is not physical; the message names the
+        row and column.
+    InvalidParameterError
+        For a file larger than ``limits.MAX_FILE_BYTES`` or not UTF-8.
+    """
     path = _path(path, "CSV route")
     try:  # at most limits.MAX_FILE_BYTES; a byte-order mark (spreadsheet exports) accepted
         text = read_text(path, "CSV route")
@@ -249,7 +356,46 @@ def _read_csv_text(text: str, *, source: str) -> Route:
 def from_profile(
     distance_m, speed_mps, grade=None, elevation_m=None, *, dwell_s=None, name="profile", source=""
 ) -> Route:
-    """A route from a speed profile along the road (distance strictly increasing)."""
+    """A route from a speed profile along the road (distance strictly increasing).
+
+    Parameters
+    ----------
+    distance_m : array_like
+        Distance along the road at each point [m], strictly increasing, at least 2 points.
+    speed_mps : array_like
+        Speed at each point [m/s], >= 0.
+    grade : array_like, optional
+        Rise over run at each point [-] (0.05 = 5 %).
+    elevation_m : array_like, optional
+        Elevation at each point [m] (not with grade). Without either, the route is flat.
+    dwell_s : array_like, optional
+        Dwell time at each point [s]: 0 (no stop) or at least ``limits.MIN_STAGE_S``, and
+        only at points of speed 0.
+    name : str, default "profile"
+        The route's name, also put in front of error messages.
+    source : str, optional
+        Where the profile came from.
+
+    Returns
+    -------
+    Route
+        The route, with a stop at every point with a dwell.
+
+    Raises
+    ------
+    InvalidRouteError
+        For a profile that is not physical (fewer than 2 points, lengths that differ, a
+        value that is not finite or out of range, a negative speed, a dwell where the speed
+        is not 0, distance that does not increase, ...); the message names the index and the
+        value.
+
+    Examples
+    --------
+    >>> from emsopt import from_profile
+    >>> route = from_profile([0.0, 50.0, 100.0], [0.0, 10.0, 0.0], dwell_s=[20.0, 0.0, 0.0])
+    >>> route.dwell_time_s
+    20.0
+    """
     s = _column("distance_m", distance_m)
     v = _column("speed_mps", speed_mps)
     if s.size < 2:
@@ -296,6 +442,37 @@ def read_gpx(
     ``stop_speed_mps`` is standstill: its time becomes a dwell and its distance (GPS jitter) is
     dropped; a moving leg between two standstills gets a triangular speed profile with the same
     mean speed. Elevation is smoothed by a centred moving average over ``smoothing_m`` metres.
+    Horizontal distance is the WGS-84 geodesic (``readers.geodesic_distance_m``).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The GPX file (at most ``limits.MAX_FILE_BYTES``, UTF-8); every point needs an
+        ``<ele>``.
+    cruise_speed_kmh : float, optional
+        Constant speed [km/h] for a GPX without timestamps or speeds, > 0 (required there).
+    smoothing_m : float, default 50.0
+        Elevation smoothing window [m]: 0 (no smoothing) or 1 to 1e6.
+    stop_speed_mps : float, default 0.5
+        With timestamps: legs slower than this are standstill [m/s], 0 to 10.
+    name : str, optional
+        The route's name (default: the file's stem).
+
+    Returns
+    -------
+    Route
+        The route, with the track's latitude and longitude for drawing.
+
+    Raises
+    ------
+    InvalidRouteError
+        For a file that cannot be read or is malformed GPX, fewer than 2 points, a point
+        without elevation, a latitude, longitude, elevation or time out of range, no speed
+        source, or an option out of range.
+    InvalidParameterError
+        For a file larger than ``limits.MAX_FILE_BYTES`` or not UTF-8, or a smoothing
+        window that would resample the route to more than ``limits.MAX_ROUTE_POINTS``
+        points.
     """
     import gpxpy
     import gpxpy.gpx
@@ -445,9 +622,32 @@ def _gpx_timed(x, z, t, stop_speed, label, source, lat, lon, path) -> Route:
 
 
 def smooth_elevation(x, z, window_m: float):
-    """Centred moving average of z over a distance window [m] (resampled at <= 1 m; 0: no
-    smoothing). The window is at least 1 m (the resampled route has at most
-    limits.MAX_ROUTE_POINTS points) and at most the route's length."""
+    """Centred moving average of z over a distance window (resampled at <= 1 m).
+
+    The window is at least 1 m (the resampled route has at most limits.MAX_ROUTE_POINTS
+    points) and at most the route's length.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Horizontal distance of the points [m], increasing.
+    z : numpy.ndarray
+        Elevation of the points [m].
+    window_m : float
+        Window [m]: 0 (no smoothing) or 1 to 1e6.
+
+    Returns
+    -------
+    numpy.ndarray
+        The smoothed elevation at ``x`` [m].
+
+    Raises
+    ------
+    InvalidRouteError
+        For a window that is not 0 or a number in 1 to 1e6.
+    InvalidParameterError
+        Where the resampled route would have more than limits.MAX_ROUTE_POINTS points.
+    """
     from .limits import MAX_ROUTE_POINTS, check_size
 
     if (
@@ -477,9 +677,29 @@ _WGS84_F = 1 / 298.257223563
 
 
 def geodesic_distance_m(lat1, lon1, lat2, lon2, *, iterations: int = 200):
-    """Distance on the WGS-84 ellipsoid [m] between points in degrees (Vincenty 1975, inverse
-    formula); falls back to the spherical haversine where Vincenty does not converge
-    (nearly antipodal points, never consecutive track points)."""
+    """Distance on the WGS-84 ellipsoid between points (Vincenty 1975, inverse formula).
+
+    Falls back to the spherical haversine where Vincenty does not converge (nearly antipodal
+    points, never consecutive track points).
+
+    Parameters
+    ----------
+    lat1 : float or array_like
+        Latitude of the first points [degrees].
+    lon1 : float or array_like
+        Longitude of the first points [degrees].
+    lat2 : float or array_like
+        Latitude of the second points [degrees].
+    lon2 : float or array_like
+        Longitude of the second points [degrees].
+    iterations : int, default 200
+        Largest number of Vincenty iterations [-].
+
+    Returns
+    -------
+    numpy.ndarray
+        Distance [m] between each pair of points.
+    """
     a, f = _WGS84_A, _WGS84_F
     b = a * (1 - f)
     phi1, phi2 = np.radians(np.asarray(lat1, float)), np.radians(np.asarray(lat2, float))

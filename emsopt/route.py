@@ -23,13 +23,47 @@ from .errors import InvalidRouteError
 class Route:
     """Knots (s [m], v [m/s], z [m]) and stops (position [m], dwell [s]).
 
-    Args:
-        s_m: distance along the road at each knot, strictly increasing, starting anywhere.
-        v_mps: speed at each knot, >= 0; two consecutive knots may not both be 0.
-        z_m: elevation at each knot; |dz| <= ds between knots.
-        stop_s_m, stop_dwell_s: standstill positions (at knots with speed 0) and dwell times.
-        name, source: a label and where the route came from.
-        lat_deg, lon_deg: optional track for drawing (GPX routes).
+    Between two knots the acceleration is constant (module docstring). The readers
+    (:func:`load_cycle`, :func:`from_cycle`, :func:`from_profile`, :func:`read_csv`,
+    :func:`read_gpx`) build routes from drive cycles, profiles and files.
+
+    Parameters
+    ----------
+    s_m : array_like
+        Distance along the road at each knot [m], strictly increasing, starting anywhere;
+        at least 2 knots.
+    v_mps : array_like
+        Speed at each knot [m/s], >= 0; two consecutive knots may not both be 0.
+    z_m : array_like
+        Elevation at each knot [m]; ``abs(dz)`` <= ds between knots.
+    stop_s_m : array_like, optional
+        Standstill positions [m] (at knots with speed 0), increasing, within the route.
+    stop_dwell_s : array_like, optional
+        Dwell time at each stop [s], >= 0.
+    name : str, default "route"
+        A label.
+    source : str, optional
+        Where the route came from.
+    lat_deg : array_like, optional
+        Latitude of the track's points [degrees], for drawing (GPX routes).
+    lon_deg : array_like, optional
+        Longitude of the track's points [degrees], for drawing (GPX routes).
+
+    Raises
+    ------
+    InvalidRouteError
+        For a route that is not physical (fewer than 2 knots, arrays of different lengths, a
+        value that is not finite, distance that does not increase, a negative speed, zero
+        speed at both ends of a segment, ``abs(dz)`` > ds, a stop outside the route or where
+        the speed is not 0, a negative dwell); the message names the index and the value.
+
+    Examples
+    --------
+    >>> from emsopt import Route
+    >>> route = Route(s_m=[0.0, 100.0, 200.0], v_mps=[0.0, 10.0, 0.0], z_m=[0.0, 1.0, 2.0],
+    ...               stop_s_m=[200.0], stop_dwell_s=[30.0])
+    >>> route.length_m, route.duration_s
+    (200.0, 70.0)
     """
 
     s_m: np.ndarray
@@ -153,17 +187,55 @@ class Route:
         return self.length_m / self.moving_time_s
 
     def speed_at(self, s, _s=None, _v=None):
-        """Speed [m/s] at distance s (v^2 linear between knots)."""
+        """Speed at a distance along the road (v^2 linear between knots).
+
+        Parameters
+        ----------
+        s : float or array_like
+            Distance along the road [m].
+        _s : numpy.ndarray, optional
+            Internal: knot distances [m] to use instead of the route's (for the checks at
+            construction).
+        _v : numpy.ndarray, optional
+            Internal: knot speeds [m/s] to use instead of the route's.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            Speed [m/s], of the shape of ``s``.
+        """
         s_k = self.s_m if _s is None else _s
         v_k = self.v_mps if _v is None else _v
         return np.sqrt(np.interp(s, s_k, v_k**2))
 
     def elevation_at(self, s):
-        """Elevation [m] at distance s (linear between knots)."""
+        """Elevation at a distance along the road (linear between knots).
+
+        Parameters
+        ----------
+        s : float or array_like
+            Distance along the road [m].
+
+        Returns
+        -------
+        float or numpy.ndarray
+            Elevation [m], of the shape of ``s``.
+        """
         return np.interp(s, self.s_m, self.z_m)
 
     def moving_time_at(self, s):
-        """Moving time [s] from the route's start to distance s (dwell not counted)."""
+        """Moving time from the route's start to a distance (dwell not counted).
+
+        Parameters
+        ----------
+        s : float or array_like
+            Distance along the road [m].
+
+        Returns
+        -------
+        numpy.ndarray
+            Moving time [s], of the shape of ``s``.
+        """
         s = np.asarray(s, float)
         t_knot = np.concatenate([[0.0], np.cumsum(self.segment_time_s)])
         i = np.clip(np.searchsorted(self.s_m, s, side="right") - 1, 0, self.s_m.size - 2)
@@ -175,8 +247,20 @@ class Route:
         return t_knot[i] + part
 
     def timeline(self):
-        """(t [s], s [m], v [m/s]) over the whole trip including dwell, v linear in t between
-        entries: each stop appears twice (arrival and departure) at the same position."""
+        """The trip in time, dwell included, v linear in t between entries.
+
+        Each stop (with a dwell > 0) appears twice, arrival and departure, at the same
+        position.
+
+        Returns
+        -------
+        t : numpy.ndarray
+            Time since the start [s].
+        s : numpy.ndarray
+            Distance along the road [m].
+        v : numpy.ndarray
+            Speed [m/s].
+        """
         t_move = self.moving_time_at(self.s_m)
         ts, ss, vs = [], [], []
         stop_i = 0
@@ -198,7 +282,14 @@ class Route:
         return np.array(ts), np.array(ss), np.array(vs)
 
     def to_pandas(self):
-        """Knots as a DataFrame (distance_m, speed_mps, elevation_m, time_s)."""
+        """Knots as a DataFrame.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per knot: ``distance_m`` [m], ``speed_mps`` [m/s], ``elevation_m`` [m],
+            ``moving_time_s`` [s].
+        """
         import pandas as pd
 
         return pd.DataFrame(
@@ -211,9 +302,33 @@ class Route:
         )
 
     def repeated(self, laps: int, lap_stop_s: float = 0.0) -> Route:
-        """The route driven ``laps`` times in a row, with a stop of ``lap_stop_s`` [s] at the end
-        of every lap (the terminus; added to any dwell the route has at its ends). Elevation
-        continues from lap to lap; a lap must end at the speed it starts with."""
+        """The route driven ``laps`` times in a row.
+
+        With a stop of ``lap_stop_s`` [s] at the end of every lap (the terminus; added to any
+        dwell the route has at its ends). Elevation continues from lap to lap; a lap must end
+        at the speed it starts with.
+
+        Parameters
+        ----------
+        laps : int
+            Laps [-], >= 1.
+        lap_stop_s : float, default 0.0
+            Stop at the end of every lap [s], 0 to ``limits.MAX_DURATION_S``.
+
+        Returns
+        -------
+        Route
+            The repeated route (this route itself for one lap without a stop).
+
+        Raises
+        ------
+        InvalidParameterError
+            For ``laps`` that is not an integer >= 1, a ``lap_stop_s`` that is not a number
+            >= 0, or more points than ``limits.MAX_ROUTE_POINTS``.
+        InvalidRouteError
+            For a ``lap_stop_s`` beyond ``limits.MAX_DURATION_S``, or a route that does not
+            end at the speed it starts with (at standstill, with a stop between laps).
+        """
         from ._validate import integer, positive
         from .limits import MAX_DURATION_S, MAX_ROUTE_POINTS, check_size
 
@@ -260,7 +375,13 @@ class Route:
         )  # fmt: skip
 
     def describe(self) -> str:
-        """One line: length, duration, speed, elevation range and stops."""
+        """One line: length, duration, speed, elevation range and stops.
+
+        Returns
+        -------
+        str
+            The description.
+        """
         return (
             f"{self.name}: {self.length_m / 1000:.2f} km, {self.duration_s:.0f} s "
             f"({self.dwell_time_s:.0f} s standstill at {self.stop_s_m.size} stops), "
@@ -270,7 +391,25 @@ class Route:
 
 
 def finite_array(what: str, value) -> np.ndarray:
-    """``value`` as a 1-D float array; a NaN or infinity raises, naming its index."""
+    """``value`` as a 1-D float array; a NaN or infinity raises, naming its index.
+
+    Parameters
+    ----------
+    what : str
+        What the values are, for the message.
+    value : array_like
+        The values (flattened).
+
+    Returns
+    -------
+    numpy.ndarray
+        The values as floats.
+
+    Raises
+    ------
+    InvalidRouteError
+        For a value that is not a number, or not finite.
+    """
     try:
         a = np.asarray(value, dtype=float).ravel()
     except (TypeError, ValueError):

@@ -46,6 +46,60 @@ class Stages:
     take), P_cut [W] (traction cut by cap_demand), gear (index, -1 when no gear is engaged),
     motor torque [N m], motor speed [rad/s], motor efficiency [-], over_continuous (motor above
     its continuous rating).
+
+    Made by :func:`build_stages`; a hand-made Stages is checked for what the plant and the
+    bound divide by or sum (formulations/plant.md, "Assumptions and their guards").
+
+    Parameters
+    ----------
+    dt : numpy.ndarray
+        Stage duration [s], each >= ``limits.MIN_STAGE_S``.
+    ds : numpy.ndarray
+        Stage length [m] (0: a dwell or standstill stage).
+    v : numpy.ndarray
+        Stage speed ds / dt [m/s].
+    a : numpy.ndarray
+        Acceleration term v dv/ds [m/s2] (the mean over the stage).
+    theta : numpy.ndarray
+        Grade angle [rad].
+    s : numpy.ndarray
+        Position at the stage start [m].
+    t : numpy.ndarray
+        Time at the stage start [s].
+    P_wheel : numpy.ndarray
+        Power at the wheels [W].
+    P_motor : numpy.ndarray
+        Electric power of motor/inverter at the bus [W] (< 0: regeneration).
+    P_aux : numpy.ndarray
+        Auxiliary load [W].
+    P_D : numpy.ndarray
+        DC-bus demand [W] = P_motor + P_aux.
+    P_friction_wheel : numpy.ndarray
+        Braking at the wheels the motor could not take [W].
+    P_cut : numpy.ndarray
+        Traction power cut by cap_demand [W].
+    gear : numpy.ndarray
+        Gear index, -1 when no gear is engaged.
+    torque : numpy.ndarray
+        Motor torque [N m].
+    speed : numpy.ndarray
+        Motor speed [rad/s].
+    efficiency : numpy.ndarray
+        Motor efficiency [-].
+    over_continuous : numpy.ndarray
+        Bool: the motor above its continuous rating.
+    kind : {"position", "time"}, default "position"
+        The discretisation.
+    dt_mode : str, default "instant"
+        Position-based stage time, "instant" or "average" ("time" for time-based stages).
+    step : float, default 20.0
+        The stage size: ds [m] (position) or dt [s] (time).
+
+    Raises
+    ------
+    InvalidParameterError
+        For ``dt``, ``ds``, ``P_D`` or ``P_motor`` of another length than the stages or with
+        a value that is not finite, or a ``dt`` below ``limits.MIN_STAGE_S``.
     """
 
     dt: np.ndarray
@@ -101,8 +155,10 @@ class Stages:
 
     @property
     def brake_cap(self) -> np.ndarray:
-        """Largest friction braking [W] the plant may apply at the bus side in each stage: the
-        motor's regenerated power (friction brakes can stand in for regeneration only)."""
+        """Largest friction braking [W] the plant may apply at the bus side in each stage.
+
+        The motor's regenerated power (friction brakes can stand in for regeneration only).
+        """
         return np.maximum(-self.P_motor, 0.0)
 
     @property
@@ -111,16 +167,37 @@ class Stages:
         return self.ds <= 0
 
     def plot_axis(self, x: str | None = None):
-        """(stage boundaries, label) for plots: distance [km] (default for position-based
-        stages) or time [s] (x = "distance" or "time"); N + 1 values."""
+        """The horizontal axis of plots: stage boundaries and their label.
+
+        Parameters
+        ----------
+        x : {"distance", "time"}, optional
+            Distance [km] (the default for position-based stages) or time [s] (the default
+            for time-based stages).
+
+        Returns
+        -------
+        boundaries : numpy.ndarray
+            The N + 1 stage boundaries [km or s].
+        label : str
+            The axis label ("distance [km]" or "time [s]").
+        """
         x = x or ("distance" if self.kind == "position" else "time")
         if x == "distance":
             return np.concatenate([self.s, [self.s[-1] + self.ds[-1]]]) / 1000, "distance [km]"
         return np.concatenate([self.t, [self.t[-1] + self.dt[-1]]]), "time [s]"
 
     def energy_summary(self) -> dict:
-        """Route energies [J]: positive and negative wheel energy, DC-bus traction and regeneration,
-        auxiliary, wheel friction braking, cut demand, time above the continuous rating [s]."""
+        """Route energies: wheel, DC bus, auxiliary, friction braking, cut demand.
+
+        Returns
+        -------
+        dict
+            ``wheel_positive_J``, ``wheel_negative_J`` (positive and negative wheel energy
+            [J]), ``bus_positive_J``, ``bus_negative_J`` (DC-bus traction and regeneration
+            [J]), ``auxiliary_J``, ``wheel_friction_brake_J``, ``demand_cut_J`` [J] and
+            ``time_above_continuous_s`` (time above the motor's continuous rating [s]).
+        """
         e_w = self.P_wheel * self.dt
         e_d = self.P_D * self.dt
         return {
@@ -135,7 +212,13 @@ class Stages:
         }
 
     def to_pandas(self):
-        """One row per stage."""
+        """The stages as a DataFrame.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per stage, one column per array (units in the column names).
+        """
         import pandas as pd
 
         return pd.DataFrame(
@@ -163,7 +246,29 @@ class Stages:
 
 
 def position_kinematics(route: Route, ds: float = 20.0, dt_mode: str = "instant") -> dict:
-    """Stage kinematics of the position-based discretisation (see module docstring)."""
+    """Stage kinematics of the position-based discretisation (see module docstring).
+
+    Parameters
+    ----------
+    route : Route
+        The route.
+    ds : float, default 20.0
+        Stage length [m], > 0.
+    dt_mode : {"instant", "average"}, default "instant"
+        Stage time: the segment's own travel time, or ds / the route's average moving speed.
+
+    Returns
+    -------
+    dict of numpy.ndarray
+        ``dt`` [s], ``ds`` [m], ``v`` [m/s], ``v_road`` [m/s], ``a`` [m/s2], ``theta``
+        [rad], ``s`` [m] and ``t`` [s] per stage, dwell stages included.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a ``ds`` that is not a number > 0, an unknown ``dt_mode``, or more stages than
+        ``limits.MAX_STAGES``.
+    """
     if not (isinstance(ds, (int, float)) and math.isfinite(ds) and ds > 0):
         raise InvalidParameterError(f"ds: got {ds!r}, valid is a stage length > 0 m")
     if dt_mode not in DT_MODES:
@@ -225,7 +330,26 @@ def _insert_dwell(kin: dict, at, dwell, where) -> dict:
 
 
 def time_kinematics(route: Route, dt: float = 1.0) -> dict:
-    """Stage kinematics of the time-based discretisation (see module docstring)."""
+    """Stage kinematics of the time-based discretisation (see module docstring).
+
+    Parameters
+    ----------
+    route : Route
+        The route.
+    dt : float, default 1.0
+        Stage duration [s], > 0.
+
+    Returns
+    -------
+    dict of numpy.ndarray
+        ``dt`` [s], ``ds`` [m], ``v`` [m/s], ``v_road`` [m/s], ``a`` [m/s2], ``theta``
+        [rad], ``s`` [m] and ``t`` [s] per stage.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a ``dt`` that is not a number > 0, or more stages than ``limits.MAX_STAGES``.
+    """
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise InvalidParameterError(f"dt: got {dt!r}, valid is a stage duration > 0 s")
     T, S, V = route.timeline()
@@ -267,7 +391,51 @@ def build_stages(
     dt_mode: str = "instant",
     cap_demand: bool = False,
 ) -> Stages:
-    """Discretise ``route`` and compute the demand of every stage with ``powertrain``."""
+    """Discretise ``route`` and compute the demand of every stage with ``powertrain``.
+
+    The two discretisations are described in the module docstring (architecture.md
+    section 3).
+
+    Parameters
+    ----------
+    route : Route
+        The route.
+    powertrain : Powertrain
+        The vehicle and its components.
+    kind : {"position", "time"}, default "position"
+        Position-based stages of fixed ds, or time-based stages of fixed dt.
+    ds : float, default 20.0
+        Position-based stage length [m], > 0.
+    dt : float, default 1.0
+        Time-based stage duration [s], > 0.
+    dt_mode : {"instant", "average"}, default "instant"
+        Position-based stage time: the segment's own travel time ("instant") or ds / the
+        route's average moving speed ("average", seed tables 4.1 and 4.2).
+    cap_demand : bool, default False
+        Cap traction beyond the motor's peak (and report the cut) instead of raising.
+
+    Returns
+    -------
+    Stages
+        The stages with their kinematics and demand.
+
+    Raises
+    ------
+    InvalidParameterError
+        For an unknown ``kind`` or ``dt_mode``, a ``ds`` or ``dt`` that is not a number > 0,
+        or more stages than ``limits.MAX_STAGES``.
+    VehicleLimitError
+        Where the vehicle cannot follow the route: a speed beyond the motor's in every gear,
+        or (without ``cap_demand``) traction beyond the motor's peak.
+
+    Examples
+    --------
+    >>> import emsopt
+    >>> powertrain = emsopt.load_parameter_set("bus").to_powertrain()
+    >>> stages = emsopt.build_stages(emsopt.load_cycle("sort1"), powertrain, kind="time")
+    >>> stages.kind, stages.step
+    ('time', 1.0)
+    """
     if kind == "position":
         kin = position_kinematics(route, ds, dt_mode)
         step = float(ds)
