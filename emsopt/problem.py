@@ -17,12 +17,19 @@ TERMINAL_SC = ("sustain", "full", "free")
 
 
 class ProblemCache:
-    """What a problem carries between calls (architecture.md section 7): the results of
-    computations that are functions of the problem alone, each computed on first use by
-    whichever caller needs it and then shared, so that a method's result never depends on
-    what ran before on the same problem object. Only the kinds declared here may be stored
-    (a key is a kind or a tuple starting with one); a dict otherwise (``in``, ``[]``, ``get``,
-    ``setdefault``)."""
+    """What a problem carries between calls (architecture.md section 7).
+
+    The results of computations that are functions of the problem alone, each computed on
+    first use by whichever caller needs it and then shared, so that a method's result never
+    depends on what ran before on the same problem object. Only the kinds declared here may be
+    stored (a key is a kind or a tuple starting with one); a dict otherwise (``in``, ``[]``,
+    ``get``, ``setdefault``).
+
+    Attributes
+    ----------
+    KINDS : dict
+        Kind -> what it holds: the only keys (or first elements of tuple keys) allowed.
+    """
 
     KINDS = {
         "reference_soc_delta": "the SoC drop of battery_only_no_regen, the reference of "
@@ -61,9 +68,42 @@ class ProblemCache:
         self._d[self._check(key)] = value
 
     def get(self, key, default=None):
+        """The value stored under ``key``, else ``default`` (as ``dict.get``).
+
+        Parameters
+        ----------
+        key : str or tuple
+            A kind, or a tuple starting with one.
+        default : object, optional
+            Returned where nothing is stored under ``key``.
+
+        Returns
+        -------
+        object
+            The stored value, or ``default``.
+        """
         return self._d.get(key, default)
 
     def setdefault(self, key, value):
+        """The value stored under ``key``, storing ``value`` first where there is none.
+
+        Parameters
+        ----------
+        key : str or tuple
+            A kind, or a tuple starting with one.
+        value : object
+            Stored where nothing is stored under ``key`` yet.
+
+        Returns
+        -------
+        object
+            The stored value.
+
+        Raises
+        ------
+        KeyError
+            For a key whose kind is not declared in ``KINDS``.
+        """
         return self._d.setdefault(self._check(key), value)
 
     def __len__(self) -> int:
@@ -77,16 +117,57 @@ class PowerSplitProblem:
     Minimise  sum_k P_chem,k dt_k + c_I sum_k I_B,k^2 dt_k  over the converter power P_cv,k,
     subject to the plant of architecture.md section 4, the SoC windows and the terminal SC condition.
 
-    Args:
-        stages, powertrain: what is driven and with what.
-        soc_batt_initial: battery SoC at the start (fraction).
-        soc_sc_initial: SC energy-based SoC at the start (fraction).
-        soc_batt_window, soc_sc_window: (min, max) fractions; default: the components' windows.
-        terminal_sc: "sustain" (E_N >= E_0, the default), "full" (E_N = E_max of the window,
-            the thesis's choice) or "free".
-        current_weight: c_I [W/A^2], weight of the battery stress term c_I I_B^2.
-        name: a label (the scenario's name).
-        route: the route the stages came from (for plots and reports), optional.
+    At construction the problem is checked for static feasibility: a battery window that
+    cannot supply the route's chemical energy even with the SC emptied, or a stage whose
+    demand exceeds what battery and SC together can deliver, is refused.
+
+    Parameters
+    ----------
+    stages : Stages
+        What is driven (:func:`build_stages`).
+    powertrain : Powertrain
+        With what it is driven.
+    soc_batt_initial : float, default 0.8
+        Battery SoC at the start [-] (fraction), inside the battery window.
+    soc_sc_initial : float, default 1.0
+        SC energy-based SoC at the start [-] (fraction), inside the SC window.
+    soc_batt_window : tuple of float, optional
+        Battery SoC window (min, max) [-] (fractions); default: the battery's window.
+    soc_sc_window : tuple of float, optional
+        SC energy-based SoC window (min, max) [-] (fractions); default: the SC bank's window.
+    terminal_sc : {"sustain", "full", "free"}, default "sustain"
+        Terminal SC condition: "sustain" (E_N >= E_0, the default), "full" (E_N = E_max of
+        the window, the thesis's choice) or "free".
+    current_weight : float, default 0.0
+        Weight c_I [W/A^2] of the battery stress term c_I I_B^2; 0 to 1e3.
+    name : str, default "problem"
+        A label (the scenario's name).
+    route : Route, optional
+        The route the stages came from (for plots and reports).
+
+    Attributes
+    ----------
+    battery : Battery
+        The powertrain's battery with the problem's SoC window.
+    supercapacitor : Supercapacitor
+        The powertrain's SC bank with the problem's SoC window.
+    cache : ProblemCache
+        What the problem carries between calls (architecture.md section 7).
+
+    Raises
+    ------
+    InvalidParameterError
+        For a window that is not (min, max) of fractions or is inverted, an initial SoC
+        outside its window, an unknown ``terminal_sc`` or a ``current_weight`` outside
+        0 to 1e3 W/A^2.
+    InfeasibleProblemError
+        Where no state of the stores can serve the route (the static check above); the
+        message names the stage and what would be needed.
+
+    See Also
+    --------
+    Scenario.problem : Builds the problem of a scenario.
+    solve : Runs a method on it.
     """
 
     stages: Stages
@@ -160,14 +241,29 @@ class PowerSplitProblem:
         return self.supercapacitor.energy_min_j
 
     def terminal_ok(self, e_final: float, rtol: float = 1e-6) -> bool:
-        """Whether the final SC energy meets the terminal condition (tolerance rtol E_max)."""
+        """Whether a final SC energy meets the terminal condition.
+
+        Parameters
+        ----------
+        e_final : float
+            SC energy at the end of the route [J].
+        rtol : float, default 1e-6
+            Tolerance, as a fraction of E_max [-].
+
+        Returns
+        -------
+        bool
+            True where ``e_final >= e_sc_terminal_min - rtol E_max``.
+        """
         return bool(e_final >= self.e_sc_terminal_min - rtol * self.supercapacitor.energy_max_j)
 
     @property
     def plant(self) -> PlantParameters:
-        """The plant's parameters (physics.PlantParameters: battery, its SoC window, SC and its
-        energy window, converter) as one named record, built once: what physics.plant_step
-        and every compiled decision take, read by name."""
+        """The plant's parameters as one named record (physics.PlantParameters), built once.
+
+        Battery, its SoC window, SC and its energy window, converter: what physics.plant_step
+        and every compiled decision take, read by name.
+        """
         if self._plant is None:
             bat, sc = self.battery, self.supercapacitor
             conv = self.powertrain.converter
@@ -190,8 +286,15 @@ class PowerSplitProblem:
         return self._plant
 
     def max_deliverable_power_w(self) -> float:
-        """Upper bound [W] of what battery and SC together can deliver to the bus in any state:
-        the battery's best over its window plus the converter's best over the SC window."""
+        """Upper bound of what battery and SC together can deliver to the bus in any state.
+
+        The battery's best over its window plus the converter's best over the SC window.
+
+        Returns
+        -------
+        float
+            The bound [W].
+        """
         bat, sc, cv = self.battery, self.supercapacitor, self.powertrain.converter
         # Voc I - R I^2 grows with Voc and falls with R: the largest Voc and smallest R over
         # the window (tables are linear between breakpoints) bound it from above
@@ -233,7 +336,13 @@ class PowerSplitProblem:
             )
 
     def describe(self) -> str:
-        """A few lines: stages, stores, windows, terminal condition."""
+        """A few lines: stages, stores, windows, terminal condition.
+
+        Returns
+        -------
+        str
+            The description, lines separated by newlines.
+        """
         st, bat, sc = self.stages, self.battery, self.supercapacitor
         e = st.energy_summary()
         return "\n".join(

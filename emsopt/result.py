@@ -20,8 +20,20 @@ METRIC_FIELDS = (
 
 
 def gap_pct(objective_J: float | None, bound_J: float | None) -> float | None:
-    """(J - LB) / |LB| * 100 [%]: how far an objective is above a certified lower bound (None
-    without a bound, or with a zero one)."""
+    """How far an objective is above a certified lower bound: (J - LB) / abs(LB) * 100 [%].
+
+    Parameters
+    ----------
+    objective_J : float or None
+        The objective J [J].
+    bound_J : float or None
+        The certified lower bound LB [J].
+
+    Returns
+    -------
+    float or None
+        The gap [%]; None without an objective or a bound, or with a zero bound.
+    """
     if objective_J is None or bound_J is None or bound_J == 0:
         return None
     return (objective_J - bound_J) / abs(bound_J) * 100.0
@@ -31,10 +43,56 @@ def gap_pct(objective_J: float | None, bound_J: float | None) -> float | None:
 class Result:
     """One method's run through the plant.
 
-    Attributes: ``problem``, ``method``, ``options``, ``status`` ("ok", "infeasible": a demand
-    the battery could not cover, "terminal_violated": the SC misses its terminal condition),
-    ``feasible``, ``violations`` (stage indices with a shortfall), ``metrics`` (dict,
-    architecture.md section 7 plus extras), per-stage arrays through :meth:`to_pandas`.
+    Made by :func:`simulate` (and so by :func:`solve`), not by hand. The metrics are computed at
+    construction; per-stage columns of the plant table are ``result[name]``
+    (physics.COLUMNS, e.g. ``result["P_B"]``), per-stage arrays through :meth:`to_pandas`.
+
+    Parameters
+    ----------
+    problem : PowerSplitProblem
+        The problem that was run.
+    method : str
+        The method's name.
+    options : dict
+        The method's options.
+    table : numpy.ndarray
+        The plant table, shape (N, physics.NCOL), columns physics.COLUMNS.
+    soc : numpy.ndarray
+        Battery SoC [-] at the N + 1 stage boundaries.
+    e_sc : numpy.ndarray
+        SC energy [J] at the N + 1 stage boundaries.
+    solve_time_s : float, default 0.0
+        Time the method spent [s] (planning, and deciding in closed loop).
+    predicted_objective_J : float, optional
+        The method's own estimate of the objective [J].
+    info : dict, optional
+        What else the method reported.
+    decision_times_s : numpy.ndarray, optional
+        A policy's decision time per stage [s] (None for a Plan).
+    reference_soc_delta : float, optional
+        Battery SoC drop [-] of the reference (battery only, no recuperation), for
+        improvement_pct.
+    lower_bound_J : float, optional
+        A certified lower bound [J] given by this result's method (a relaxation).
+    bound_J : float, optional
+        A relaxation's bound [J] on this problem, for gap_pct.
+
+    Attributes
+    ----------
+    metrics : dict
+        The metrics of architecture.md section 7 (``METRIC_FIELDS``), plus extras.
+    status : str
+        "ok", "infeasible" (a demand the battery could not cover) or "terminal_violated" (the
+        SC misses its terminal condition).
+    feasible : bool
+        Whether ``status`` is "ok".
+    violations : numpy.ndarray
+        Stage indices with a shortfall.
+
+    Raises
+    ------
+    SolverError
+        Where the plant table or the trajectories hold a non-finite value (naming the stage).
     """
 
     problem: object
@@ -73,10 +131,12 @@ class Result:
 
     @property
     def terminal_ok(self) -> bool:
+        """Whether the final SC energy meets the problem's terminal condition."""
         return self.problem.terminal_ok(self.e_sc[-1])
 
     @property
     def status(self) -> str:
+        """The run's status: "ok", "infeasible" (a shortfall) or "terminal_violated"."""
         if self.violations.size:
             return "infeasible"
         if not self.terminal_ok:
@@ -85,24 +145,40 @@ class Result:
 
     @property
     def feasible(self) -> bool:
+        """Whether the run is a valid trajectory (``status`` is "ok")."""
         return self.status == "ok"
 
     @property
     def objective_J(self) -> float:
+        """The objective [J]: battery chemical energy plus c_I sum I_B^2 dt."""
         return self.metrics["objective_J"]
 
     @property
     def gap_pct(self) -> float | None:
+        """Gap [%] of the objective to the certified bound (None without a bound)."""
         return self.metrics["gap_pct"]
 
     def set_lower_bound(self, lower_bound_J: float | None) -> None:
-        """Record a certified lower bound (this result is the relaxation's) and fill gap_pct."""
+        """Record a certified lower bound (this result is the relaxation's) and fill gap_pct.
+
+        Parameters
+        ----------
+        lower_bound_J : float or None
+            The relaxation's certified lower bound [J] (None: none).
+        """
         self.lower_bound_J = lower_bound_J
         self.metrics = self._metrics()
 
     def set_gap_reference(self, bound_J: float | None) -> None:
-        """Fill gap_pct against a relaxation's certified bound on the same problem (the
-        result's own lower_bound_J stays null unless it is the relaxation)."""
+        """Fill gap_pct against a relaxation's certified bound on the same problem.
+
+        The result's own lower_bound_J stays null unless it is the relaxation.
+
+        Parameters
+        ----------
+        bound_J : float or None
+            The relaxation's certified bound [J] on this result's problem (None: none).
+        """
         self.bound_J = bound_J
         self.metrics = self._metrics()
 
@@ -171,13 +247,27 @@ class Result:
         return m
 
     def to_dict(self) -> dict:
-        """Metrics as a JSON-ready dict (architecture.md section 7 fields first, then extras)."""
+        """Metrics as a JSON-ready dict.
+
+        Returns
+        -------
+        dict
+            The architecture.md section 7 fields first (``METRIC_FIELDS``, in that order), then
+            the extras.
+        """
         d = {k: self.metrics[k] for k in METRIC_FIELDS}
         d.update({k: v for k, v in self.metrics.items() if k not in d})
         return d
 
     def to_pandas(self):
-        """Per-stage trajectories (one row per stage; states at the stage start and end)."""
+        """Per-stage trajectories.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per stage: position, time, demand, the plant's powers, currents and
+            voltages (units in the column names), and the states at the stage start and end.
+        """
         import pandas as pd
 
         st = self.problem.stages
@@ -204,7 +294,14 @@ class Result:
         return pd.DataFrame(cols)
 
     def summary(self) -> str:
-        """A short text report."""
+        """A short text report.
+
+        Returns
+        -------
+        str
+            Status, objective, SoCs, C-rates, losses, ledger residual, solve time and, where
+            there are any, the improvement, the demand cut and the first violation.
+        """
         m = self.metrics
         lines = [
             f"{self.method or 'result'} on {self.problem.name}: {m['status']}",
@@ -241,7 +338,18 @@ class Result:
     def plot(self, axes=None, *, x: str | None = None):
         """Demand, battery and SC power, and both SoCs (the thesis's figures 3.4 to 3.6).
 
-        x: "distance" (default for position-based stages) or "time". Returns the figure.
+        Parameters
+        ----------
+        axes : sequence of matplotlib.axes.Axes, optional
+            Three axes to draw on (default: a new figure with three rows).
+        x : {"distance", "time"}, optional
+            The horizontal axis: "distance" [km] (default for position-based stages) or
+            "time" [s].
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure.
         """
         import matplotlib.pyplot as plt
 

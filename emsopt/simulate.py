@@ -28,10 +28,40 @@ def simulate(
     the trajectories, the metrics of architecture.md section 7, the energy ledger and, where the battery
     could not cover a demand, the first violating stage and its shortfall.
 
-    Args:
-        solve_time_s: time the method spent planning [s]; a policy's decision time is added.
-        reference_soc_delta: battery SoC drop of the reference (battery only, no recuperation),
-            for improvement_pct.
+    Parameters
+    ----------
+    problem : PowerSplitProblem
+        The problem to run.
+    decisions : Plan or Policy
+        A Plan (one ``P_cv`` per stage) or a Policy (asked at every stage, after
+        ``reset(problem)``).
+    method : str, optional
+        The method's name, recorded in the result.
+    options : dict, optional
+        The method's options, recorded in the result.
+    solve_time_s : float, default 0.0
+        Time the method spent planning [s]; a policy's decision time is added.
+    reference_soc_delta : float, optional
+        Battery SoC drop [-] of the reference (battery only, no recuperation), for
+        improvement_pct (None: improvement_pct is left empty).
+
+    Returns
+    -------
+    Result
+        The run: trajectories, metrics, ledger and status.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a Plan with another number of stages than the problem, or ``decisions`` that is
+        neither a Plan nor a Policy.
+    SolverError
+        Where a Policy's ``decide`` returns something that is not a finite number, or the
+        plant produces a non-finite value.
+
+    See Also
+    --------
+    solve : Builds a registered method's decisions and simulates them.
     """
     st = problem.stages
     n = st.n

@@ -17,17 +17,24 @@ KNOWS = ("causal", "lookahead", "route")
 
 @dataclass(frozen=True)
 class MethodSpec:
-    """A registered method.
+    """A registered method (made by :func:`register`, returned by :func:`get_method`).
 
-    Attributes:
-        name: the short name users give (``solve(problem, name)``, ``--method name``).
-        build: ``build(problem, **options) -> Plan | Policy``, called with every option
-            resolved (defaults filled in).
-        knows: what the method knows of the route: "causal" (the present only),
-            "lookahead" (a preview of some stages) or "route" (all of it).
-        description: one line for ``emsopt methods`` and the comparison's tables.
-        options: option name -> (default, doc); unknown options are refused.
-        formulation: the method's page in ``formulations/`` ("" for a plug-in without one).
+    Parameters
+    ----------
+    name : str
+        The short name users give (``solve(problem, name)``, ``--method name``).
+    build : callable
+        ``build(problem, **options) -> Plan | Policy``, called with every option resolved
+        (defaults filled in).
+    knows : {"causal", "lookahead", "route"}
+        What the method knows of the route: "causal" (the present only), "lookahead" (a
+        preview of some stages) or "route" (all of it).
+    description : str
+        One line for ``emsopt methods`` and the comparison's tables.
+    options : dict, optional
+        Option name -> (default, doc); unknown options are refused.
+    formulation : str, optional
+        The method's page in ``formulations/`` ("" for a plug-in without one).
     """
 
     name: str
@@ -38,7 +45,23 @@ class MethodSpec:
     formulation: str = ""
 
     def resolve_options(self, options: dict) -> dict:
-        """Defaults updated by ``options``; an unknown key raises."""
+        """Defaults updated by ``options``; an unknown key raises.
+
+        Parameters
+        ----------
+        options : dict
+            Option name -> value, as given.
+
+        Returns
+        -------
+        dict
+            Every option of the method -> its value (the default where not given).
+
+        Raises
+        ------
+        InvalidParameterError
+            For an option the method does not have (the message lists the valid ones).
+        """
         unknown = [k for k in options if k not in self.options]
         if unknown:
             valid = ", ".join(self.options) or "none"
@@ -56,10 +79,55 @@ _REGISTRY: dict[str, MethodSpec] = {}
 def register(name: str, build: Callable[..., object], *, knows: str, description: str,
              options: dict | None = None, formulation: str = "",
              replace: bool = False) -> MethodSpec:  # fmt: skip
-    """Register a method (also usable from outside the package; a plug-in package declares the
-    module that calls it under the entry-point group ``emsopt.methods``, so that it is found
-    wherever emsopt runs, Dask workers included). A name already taken is refused unless
-    ``replace`` (a notebook cell run again)."""
+    """Register a method.
+
+    Also usable from outside the package; a plug-in package declares the module that calls it
+    under the entry-point group ``emsopt.methods``, so that it is found wherever emsopt runs,
+    Dask workers included. A name already taken is refused unless ``replace`` (a notebook
+    cell run again).
+
+    Parameters
+    ----------
+    name : str
+        The method's short name, an identifier (letters, digits, underscores).
+    build : callable
+        ``build(problem, **options) -> Plan | Policy``, called with every option resolved
+        (defaults filled in).
+    knows : {"causal", "lookahead", "route"}
+        What the method knows of the route: "causal" (the present only), "lookahead" (a
+        preview of some stages) or "route" (all of it).
+    description : str
+        One line for ``emsopt methods`` and the comparison's tables.
+    options : dict, optional
+        Option name -> (default, doc); unknown options are refused by :func:`solve`.
+    formulation : str, optional
+        The method's page in ``formulations/`` ("" for a plug-in without one).
+    replace : bool, default False
+        Replace a method already registered under ``name``.
+
+    Returns
+    -------
+    MethodSpec
+        The registered method.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a name that is not an identifier or is already taken (without ``replace``), a
+        ``knows`` outside "causal", "lookahead", "route", or an option that is not
+        (default, doc).
+
+    Examples
+    --------
+    >>> import emsopt
+    >>> def build(problem, *, share=0.5):
+    ...     return emsopt.Plan(share * problem.stages.P_D)
+    >>> spec = emsopt.register("fixed_share", build, knows="causal",
+    ...                        description="a fixed share of the demand from the SC",
+    ...                        options={"share": (0.5, "share of the demand [-]")})
+    >>> "fixed_share" in emsopt.method_names()
+    True
+    """
     if not isinstance(name, str) or not name.isidentifier():
         raise InvalidParameterError(f"method name {name!r}: valid is an identifier (letters, "
                                     "digits, underscores)")  # fmt: skip
@@ -82,7 +150,34 @@ def register(name: str, build: Callable[..., object], *, knows: str, description
 
 
 def get_method(name: str) -> MethodSpec:
-    """The spec of a registered method."""
+    """The spec of a registered method.
+
+    The built-in methods and the plug-ins of the entry-point group ``emsopt.methods`` are
+    loaded on first use.
+
+    Parameters
+    ----------
+    name : str
+        The method's name (:func:`method_names` lists them).
+
+    Returns
+    -------
+    MethodSpec
+        The method's name, builder, what it knows, description, options and formulation.
+
+    Raises
+    ------
+    UnknownNameError
+        For a name that is not registered (the message lists the registered ones).
+    InvalidParameterError
+        For a name that is not a str.
+
+    Examples
+    --------
+    >>> import emsopt
+    >>> emsopt.get_method("dp").knows
+    'route'
+    """
     _load_builtin()
     if not isinstance(name, str):
         raise InvalidParameterError(f"method: expected a method name (a str), got {name!r}")
@@ -95,7 +190,16 @@ def get_method(name: str) -> MethodSpec:
 
 
 def method_names() -> list[str]:
-    """Names of the registered methods, in registration order."""
+    """Names of the registered methods, in registration order.
+
+    The built-in methods and the plug-ins of the entry-point group ``emsopt.methods`` are
+    loaded on first use.
+
+    Returns
+    -------
+    list of str
+        The names :func:`get_method` and :func:`solve` take.
+    """
     _load_builtin()
     return list(_REGISTRY)
 
