@@ -1,6 +1,31 @@
 """emsopt: energy management of electric vehicles with a battery and a supercapacitor bank.
 
 One route model, one plant, one comparison harness; see docs/architecture.md.
+
+The public names, by what they are for:
+
+* routes: :class:`Route` and its readers :func:`load_cycle`, :func:`bundled_cycles`,
+  :func:`from_cycle`, :func:`from_profile`, :func:`read_csv`, :func:`read_gpx`;
+* the vehicle: :class:`ParameterSet` (:func:`load_parameter_set`,
+  :func:`bundled_parameter_sets`) and the components it builds, :class:`Powertrain`,
+  :class:`Vehicle`, :class:`Gearbox`, :class:`Motor`, :class:`Battery`,
+  :class:`Supercapacitor`, :class:`Converter`;
+* the problem: :func:`build_stages` (:class:`Stages`), :class:`PowerSplitProblem`, or a
+  :class:`Scenario` (:func:`load_scenario`, :func:`bundled_scenarios`) that builds both;
+  :mod:`emsopt.family`, the seeded problem family;
+* methods: the registry (:func:`register`, :func:`get_method`, :func:`method_names`) and
+  what a method returns, a :class:`Plan` or a :class:`Policy` (which sees a
+  :class:`PlantState`);
+* running: :func:`solve` and :func:`simulate` (a :class:`Result`), :func:`compare` and
+  :func:`compare_sweep` (:class:`Comparison`, :class:`SweepComparison`), :func:`sweep` (on
+  Dask);
+* errors: :class:`EmsoptError` and its subclasses.
+
+Examples
+--------
+>>> import emsopt
+>>> problem = emsopt.load_scenario("bus-vecto-urban").problem()  # doctest: +SKIP
+>>> print(emsopt.solve(problem, "dp").summary())  # doctest: +SKIP
 """
 
 from . import family

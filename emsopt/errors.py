@@ -7,7 +7,11 @@ from __future__ import annotations
 
 
 class EmsoptError(Exception):
-    """Base class of every error emsopt raises on purpose."""
+    """Base class of every error emsopt raises on purpose.
+
+    Catch it to handle all of them; every message names the field, the offending index or
+    value, and what would be valid.
+    """
 
 
 class InvalidRouteError(EmsoptError):
@@ -27,7 +31,11 @@ class InfeasibleProblemError(EmsoptError):
 
 
 class VehicleLimitError(InfeasibleProblemError):
-    """The vehicle cannot follow the route (wheel power beyond the motor's peak)."""
+    """The vehicle cannot follow the route (wheel power beyond the motor's peak).
+
+    Raised by :func:`build_stages` unless ``cap_demand``, which caps the demand and reports
+    the cut instead; a speed beyond the motor's in every gear is refused either way.
+    """
 
 
 class SolverError(EmsoptError):

@@ -63,7 +63,32 @@ def _check(seed, kind):
 
 
 def draws(seed: int, kind: str = "mixed") -> dict:
-    """The values drawn for ``seed`` (module docstring): plain numbers and names."""
+    """The values drawn for ``seed`` (module docstring): plain numbers and names.
+
+    Parameters
+    ----------
+    seed : int
+        The seed, 0 to 2^63 - 1.
+    kind : {"mixed", "bus", "car"}, default "mixed"
+        Which vehicles are drawn ("mixed": either, 50/50).
+
+    Returns
+    -------
+    dict
+        Name -> drawn value (vehicle, stages, route, windows, initial SoCs, component scales,
+        objective and terminal condition), with ``seed`` and ``kind``.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a seed that is not an integer in 0 to 2^63 - 1, or an unknown kind.
+
+    Examples
+    --------
+    >>> from emsopt import family
+    >>> family.draws(7, "bus")["vehicle"]
+    'bus'
+    """
     seed = _check(seed, kind)
     rng = np.random.Generator(np.random.PCG64([FAMILY_VERSION, FAMILY_KINDS.index(kind), seed]))
     u = rng.uniform
@@ -137,9 +162,30 @@ def _cycle_window(rng, name, duration_s):
 
 
 def random_problem(seed: int, kind: str = "mixed"):
-    """The family's problem of ``seed`` (module docstring), a :class:`PowerSplitProblem` named
-    ``family-<kind>-<seed>``. Raises InfeasibleProblemError for a draw whose demand no state
-    of the stores can serve."""
+    """The family's problem of ``seed`` (module docstring).
+
+    Deterministic in (seed, kind) and ``FAMILY_VERSION``. Traction beyond the motor's peak is
+    capped (``cap_demand``).
+
+    Parameters
+    ----------
+    seed : int
+        The seed, 0 to 2^63 - 1.
+    kind : {"mixed", "bus", "car"}, default "mixed"
+        Which vehicles are drawn ("mixed": either, 50/50).
+
+    Returns
+    -------
+    PowerSplitProblem
+        The problem, named ``family-<kind>-<seed>``, with its route.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a seed that is not an integer in 0 to 2^63 - 1, or an unknown kind.
+    InfeasibleProblemError
+        For a draw whose demand no state of the stores can serve.
+    """
     from .parameters import load_parameter_set
     from .problem import PowerSplitProblem
     from .stages import build_stages
@@ -196,7 +242,30 @@ def random_problem(seed: int, kind: str = "mixed"):
 # Family runs: seeds x methods, one row each, on Dask (the sweep's table and runner)
 # ----------------------------------------------------------------------------------------------
 def parse_seeds(text: str) -> list[int]:
-    """Seeds from ``"0:200"`` (a range, end excluded), ``"3,7,11"`` or a mix (``"0:5,9"``)."""
+    """Seeds from ``"0:200"`` (a range, end excluded), ``"3,7,11"`` or a mix (``"0:5,9"``).
+
+    Parameters
+    ----------
+    text : str
+        The seeds, as ``emsopt family --seeds`` takes them.
+
+    Returns
+    -------
+    list of int
+        The seeds, each once, in the order given.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a part that is not a seed or a range, a seed out of 0 to 2^63 - 1, or more than
+        ``limits.MAX_FAMILY_SEEDS`` seeds.
+
+    Examples
+    --------
+    >>> from emsopt import family
+    >>> family.parse_seeds("0:3,9,1")
+    [0, 1, 2, 9]
+    """
     seeds = []
     for part in str(text).split(","):
         part = part.strip()
@@ -222,7 +291,34 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def family_cells(seeds, methods, kind: str = "mixed", method_options=None, bound: bool = True):
-    """The cells of a family run (one per seed and method), validated in the caller."""
+    """The cells of a family run (one per seed and method), validated in the caller.
+
+    Parameters
+    ----------
+    seeds : sequence of int
+        The seeds.
+    methods : sequence of str
+        Registered method names.
+    kind : {"mixed", "bus", "car"}, default "mixed"
+        Which vehicles are drawn.
+    method_options : dict, optional
+        Method -> options held fixed in every cell of that method.
+    bound : bool, default True
+        Whether the cells compute the bound (part of their identity).
+
+    Returns
+    -------
+    list of emsopt.sweep.Cell
+        One cell per seed and method, scenario ``family:KIND:SEED``.
+
+    Raises
+    ------
+    InvalidParameterError
+        For no seed or no method, options for a method that is not run, an unknown option,
+        a bad seed or an unknown kind.
+    UnknownNameError
+        For an unknown method.
+    """
     import json
 
     from .methods import get_method
@@ -250,10 +346,51 @@ def family_cells(seeds, methods, kind: str = "mixed", method_options=None, bound
 def run_family(seeds, methods, *, out, kind: str = "mixed", method_options=None,
                scheduler=None, workers: int = 2, threads_per_worker: int = 1, bound: bool = True,
                retry_failed: bool = False, progress: bool = True):  # fmt: skip
-    """Run ``methods`` on the family's problems of ``seeds`` (on Dask, like ``emsopt.sweep``:
-    a local cluster or ``scheduler``), one CSV row per seed and method in ``out`` (resumable:
-    a rerun skips the finished rows). Returns the rows (a pandas DataFrame); see
-    :func:`summary` for the statistics ``emsopt family`` prints."""
+    """Run ``methods`` on the family's problems of ``seeds``.
+
+    On Dask, like ``emsopt.sweep`` (a local cluster or ``scheduler``), one CSV row per seed
+    and method in ``out`` (resumable: a rerun skips the finished rows); see :func:`summary`
+    for the statistics ``emsopt family`` prints.
+
+    Parameters
+    ----------
+    seeds : sequence of int
+        The seeds (:func:`parse_seeds` reads them from text).
+    methods : sequence of str
+        Registered method names.
+    out : str or pathlib.Path
+        The CSV file; finished rows already in it are skipped.
+    kind : {"mixed", "bus", "car"}, default "mixed"
+        Which vehicles are drawn.
+    method_options : dict, optional
+        Method -> options held fixed in every cell of that method.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (None: a local cluster of ``workers``
+        processes).
+    workers : int, default 2
+        Processes of the local cluster.
+    threads_per_worker : int, default 1
+        Numba threads per cell.
+    bound : bool, default True
+        Fill gap_pct with the convex relaxation's bound of each problem.
+    retry_failed : bool, default False
+        Run again the cells whose earlier row records an error.
+    progress : bool, default True
+        A progress bar on stderr.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The rows, one per seed and method.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a mistake in the run's arguments (as :func:`family_cells` and
+        :func:`emsopt.sweep` check them) or its output table.
+    UnknownNameError
+        For an unknown method.
+    """
     from .sweep import run_cells
 
     cells = family_cells(seeds, methods, kind, method_options, bound)
@@ -263,10 +400,23 @@ def run_family(seeds, methods, *, out, kind: str = "mixed", method_options=None,
 
 
 def summary(rows):
-    """Per method: the counts of ok / infeasible / error rows and, over the ok rows with a
-    bound, the median, 90th percentile and maximum gap to the bound [%] (a pandas DataFrame).
+    """Per method: the counts of ok / infeasible / error rows and the gaps to the bound.
+
     "infeasible" is a row whose problem or method proved it infeasible, or whose trajectory
-    missed a limit or the terminal condition."""
+    missed a limit or the terminal condition.
+
+    Parameters
+    ----------
+    rows : pandas.DataFrame
+        The rows of a family run (:func:`run_family`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per method (the index): ``ok``, ``infeasible``, ``error`` (counts) and, over
+        the ok rows with a bound, ``gap_median_pct``, ``gap_p90_pct``, ``gap_max_pct`` (the
+        median, 90th percentile and maximum gap to the bound [%]).
+    """
     import pandas as pd
 
     out = []
@@ -286,10 +436,20 @@ def summary(rows):
 
 
 def bound_counts(rows) -> dict:
-    """How the bound ended on the problems of ``rows`` (one count per seed): the solver status
-    of the bound's program ("optimal", "optimal_inaccurate", "fallback ..."), "infeasible"
-    (the problem was refused at construction or the relaxation proved it infeasible) or
-    "error" (the bound failed)."""
+    """How the bound ended on the problems of ``rows`` (one count per seed).
+
+    Parameters
+    ----------
+    rows : pandas.DataFrame
+        The rows of a family run (:func:`run_family`).
+
+    Returns
+    -------
+    dict
+        Outcome -> number of seeds: the solver status of the bound's program ("optimal",
+        "optimal_inaccurate", "fallback ..."), "infeasible" (the problem was refused at
+        construction or the relaxation proved it infeasible) or "error" (the bound failed).
+    """
     counts: dict = {}
     for _, g in rows.groupby("seed", sort=True):
         status = [v for v in g.get("bound_status", []) if isinstance(v, str) and v]

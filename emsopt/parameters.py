@@ -92,7 +92,13 @@ MOTOR_MAP = {
 
 
 def bundled_parameter_sets() -> list[str]:
-    """Names of the parameter sets shipped with emsopt."""
+    """Names of the parameter sets shipped with emsopt.
+
+    Returns
+    -------
+    list of str
+        The names :func:`load_parameter_set` takes (``bus``, ``car``), sorted.
+    """
     from .readers import bundled_names
 
     return bundled_names("parameters", ".toml")
@@ -100,7 +106,31 @@ def bundled_parameter_sets() -> list[str]:
 
 @dataclass
 class ParameterSet:
-    """Values (SI, keys with units) and their sources, by section."""
+    """Values (SI, keys with units) and their sources, by section.
+
+    Made by :func:`load_parameter_set`. A value is read as ``ps["section.Name [unit]"]``
+    (an unknown key raises InvalidParameterError).
+
+    Parameters
+    ----------
+    name : str
+        The set's name.
+    values : dict
+        Section -> {"Name [unit]": value} (SI units, the unit in the key).
+    sources : dict
+        Section -> {"Name [unit]": source}: where each value came from (a source, or
+        "assumption: why").
+    description : str, optional
+        One line.
+    path : str, optional
+        The file it was read from.
+    overrides : dict, optional
+        The values replaced by :meth:`copy_with`, by key.
+
+    See Also
+    --------
+    load_parameter_set, bundled_parameter_sets
+    """
 
     name: str
     values: dict
@@ -117,12 +147,44 @@ class ParameterSet:
             raise InvalidParameterError(f"parameter '{key}' is not in set '{self.name}'") from None
 
     def keys(self) -> list[str]:
-        """All keys as 'section.Name [unit]'."""
+        """All keys as 'section.Name [unit]'.
+
+        Returns
+        -------
+        list of str
+            The keys, section by section.
+        """
         return [f"{s}.{k}" for s, d in self.values.items() for k in d]
 
     def copy_with(self, updates: dict, source: str = "override") -> "ParameterSet":
-        """A copy with some values replaced; keys 'section.Name [unit]' (or a unique 'Name [unit]');
-        ``source`` is recorded as the new values' source."""
+        """A copy with some values replaced.
+
+        Parameters
+        ----------
+        updates : dict
+            Key -> new value (in the key's unit); keys 'section.Name [unit]' (or a unique
+            'Name [unit]').
+        source : str, default "override"
+            Recorded as the new values' source.
+
+        Returns
+        -------
+        ParameterSet
+            The copy; its ``overrides`` include ``updates``.
+
+        Raises
+        ------
+        InvalidParameterError
+            For an unknown key, or a bare key that is in several sections.
+
+        Examples
+        --------
+        >>> import emsopt
+        >>> bus = emsopt.load_parameter_set("bus")
+        >>> heavier = bus.copy_with({"vehicle.Total mass [kg]": 19000.0})
+        >>> heavier["vehicle.Total mass [kg]"]
+        19000.0
+        """
         values = {s: dict(d) for s, d in self.values.items()}
         sources = {s: dict(d) for s, d in self.sources.items()}
         for key, value in updates.items():
@@ -151,8 +213,29 @@ class ParameterSet:
         )
 
     def to_toml(self, path, *, name: str | None = None, description: str | None = None) -> str:
-        """Write this set as a parameter file (the format :func:`load_parameter_set` reads, a
-        source beside every value); returns the path."""
+        """Write this set as a parameter file.
+
+        The format :func:`load_parameter_set` reads, a source beside every value.
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            The file to write (overwritten).
+        name : str, optional
+            The name written in the file (default: the set's).
+        description : str, optional
+            The description written in the file (default: the set's).
+
+        Returns
+        -------
+        str
+            The path.
+
+        Raises
+        ------
+        OSError
+            Where the file cannot be written.
+        """
 
         def value(v):
             if isinstance(v, bool):
@@ -177,7 +260,22 @@ class ParameterSet:
         return str(path)
 
     def to_powertrain(self) -> Powertrain:
-        """Build the components of this set."""
+        """Build the components of this set.
+
+        The motor's map comes from the measured map where the set has one, else from the loss
+        model (:meth:`Motor.from_loss_model`).
+
+        Returns
+        -------
+        Powertrain
+            The vehicle, gearbox, motor, battery, SC bank, converter and auxiliary load, with
+            the set's sources.
+
+        Raises
+        ------
+        InvalidParameterError
+            For a value a component refuses (the message names the component and the field).
+        """
         v = self.values
 
         def args(section, table):
@@ -207,7 +305,40 @@ def _split(key: str):
 
 
 def load_parameter_set(name_or_path) -> ParameterSet:
-    """A parameter set by bundled name ('bus', 'car') or by path to a TOML file."""
+    """A parameter set by bundled name ('bus', 'car') or by path to a TOML file.
+
+    The file's format is in the module docstring: sections [vehicle], [gearbox], [motor],
+    [battery], [supercapacitor], [converter], [auxiliary], every entry
+    ``"Name [unit]" = { value = ..., source = "..." }``.
+
+    Parameters
+    ----------
+    name_or_path : str or pathlib.Path
+        A bundled set's name (:func:`bundled_parameter_sets`), or the path of a ``.toml``
+        file (at most ``limits.MAX_FILE_BYTES``, UTF-8).
+
+    Returns
+    -------
+    ParameterSet
+        The values and their sources.
+
+    Raises
+    ------
+    UnknownNameError
+        For a name that is neither a bundled set nor an existing file.
+    InvalidParameterError
+        For a file that cannot be read or is malformed TOML, a missing section or key, an
+        unknown key, an entry without a source, or a [motor] with neither the loss model nor
+        the map.
+
+    Examples
+    --------
+    >>> import emsopt
+    >>> bus = emsopt.load_parameter_set("bus")
+    >>> bus["vehicle.Total mass [kg]"]
+    15000.0
+    >>> powertrain = bus.to_powertrain()
+    """
     text, label, path = _read(name_or_path)
     try:
         data = tomllib.loads(text)

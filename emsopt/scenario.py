@@ -59,7 +59,13 @@ SCHEMA = {
 
 
 def bundled_scenarios() -> list[str]:
-    """Names of the scenarios shipped with emsopt."""
+    """Names of the scenarios shipped with emsopt.
+
+    Returns
+    -------
+    list of str
+        The names :func:`load_scenario` takes, sorted.
+    """
     from .readers import bundled_names
 
     return bundled_names("scenarios", ".toml")
@@ -67,7 +73,33 @@ def bundled_scenarios() -> list[str]:
 
 @dataclass
 class Scenario:
-    """A scenario's values (by section), where it came from, and how to build its problem."""
+    """A scenario's values (by section), where it came from, and how to build its problem.
+
+    Made by :func:`load_scenario`; the sections and keys are ``SCHEMA``'s (the module's).
+
+    Parameters
+    ----------
+    data : dict
+        The values: top-level keys (``name``, ``description``, ``vehicle``) and one dict per
+        section (``route``, ``discretisation``, ``components``, ``problem``).
+    base_dir : pathlib.Path, optional
+        The folder relative paths (vehicle, route file) are taken from (the scenario file's;
+        None for a bundled scenario).
+    source : str, optional
+        Where the scenario came from.
+
+    See Also
+    --------
+    load_scenario, bundled_scenarios
+
+    Examples
+    --------
+    >>> import emsopt
+    >>> scenario = emsopt.load_scenario("bus-vecto-urban", {"soc_batt_initial": 0.7})
+    >>> scenario.data["problem"]["soc_batt_initial"]
+    0.7
+    >>> problem = scenario.problem()  # doctest: +SKIP
+    """
 
     data: dict
     base_dir: Path | None = None
@@ -75,11 +107,29 @@ class Scenario:
 
     @property
     def name(self) -> str:
+        """The scenario's name (its ``name`` key, default "scenario")."""
         return self.data.get("name", "scenario")
 
     def with_overrides(self, overrides: dict) -> "Scenario":
-        """A copy with values replaced; keys 'section.key' or unique bare keys; string values
-        are parsed as TOML values (numbers, booleans) or taken as strings."""
+        """A copy with values replaced.
+
+        Parameters
+        ----------
+        overrides : dict
+            Key -> value; keys 'section.key' or unique bare keys; string values are parsed as
+            TOML values (numbers, booleans) or taken as strings.
+
+        Returns
+        -------
+        Scenario
+            The copy.
+
+        Raises
+        ------
+        InvalidParameterError
+            For ``overrides`` that is not a dict with str keys, an unknown key (with the
+            closest valid one) or a value of the wrong type.
+        """
         if not isinstance(overrides, dict) or not all(isinstance(k, str) for k in overrides):
             raise InvalidParameterError(
                 f"scenario overrides: expected a dict of key -> value with str keys, got "
@@ -94,7 +144,32 @@ class Scenario:
         return Scenario(data, self.base_dir, self.source)
 
     def problem(self):
-        """Build the PowerSplitProblem of this scenario."""
+        """Build the PowerSplitProblem of this scenario.
+
+        Loads the vehicle's parameter set (with the ``components`` overrides), reads the
+        route, discretises it and sets the initial SoCs, windows, terminal condition and
+        current weight of the ``problem`` section (defaults: the problem's and the
+        components').
+
+        Returns
+        -------
+        PowerSplitProblem
+            The problem, named by the scenario, with its route.
+
+        Raises
+        ------
+        InvalidParameterError
+            For a scenario without a vehicle, a route section without exactly one of cycle and
+            file, or any value the parameter set, the stages or the problem refuse.
+        UnknownNameError
+            For an unknown vehicle or drive cycle.
+        InvalidRouteError
+            For a route file that cannot be read or a route that is not physical.
+        VehicleLimitError
+            Where the vehicle cannot follow the route (and ``cap_demand`` is not set).
+        InfeasibleProblemError
+            Where no state of the stores can serve the route (the problem's static check).
+        """
         from .parameters import load_parameter_set
         from .problem import PowerSplitProblem
         from .stages import build_stages
@@ -142,7 +217,23 @@ class Scenario:
         )
 
     def route(self):
-        """The scenario's Route."""
+        """The scenario's Route (a bundled cycle or a CSV or GPX file, repeated ``laps`` times).
+
+        Returns
+        -------
+        Route
+            The route.
+
+        Raises
+        ------
+        InvalidParameterError
+            For a route section without exactly one of cycle and file, a file that is neither
+            .csv nor .gpx, or a value out of range (``laps``, a file too large).
+        UnknownNameError
+            For an unknown drive cycle.
+        InvalidRouteError
+            For a route file that cannot be read or a route that is not physical.
+        """
         from . import readers
 
         r = self.data.get("route", {})
@@ -175,7 +266,23 @@ class Scenario:
 
 
 def resolve_key(key: str):
-    """(section, name) of a scenario key 'section.key' or a unique bare key."""
+    """(section, name) of a scenario key 'section.key' or a unique bare key.
+
+    Parameters
+    ----------
+    key : str
+        The key as given (``--set``).
+
+    Returns
+    -------
+    tuple of str
+        (section, name); the section is "" for top-level keys.
+
+    Raises
+    ------
+    InvalidParameterError
+        For an unknown key (with the closest valid one, or the valid keys).
+    """
     if "." in key:
         section, _, name = key.partition(".")
         if section in SCHEMA and name in SCHEMA[section]:
@@ -216,7 +323,35 @@ def _coerce(key, raw, typ):
 
 
 def load_scenario(name_or_path=DEFAULT_SCENARIO, overrides: dict | None = None) -> Scenario:
-    """A scenario by bundled name or path to a TOML file, with optional overrides."""
+    """A scenario by bundled name or path to a TOML file, with optional overrides.
+
+    Parameters
+    ----------
+    name_or_path : str or pathlib.Path, default "bus-vecto-urban"
+        A bundled scenario's name (:func:`bundled_scenarios`), or the path of a ``.toml``
+        file (at most ``limits.MAX_FILE_BYTES``, UTF-8).
+    overrides : dict, optional
+        Key -> value, as :meth:`Scenario.with_overrides` takes them.
+
+    Returns
+    -------
+    Scenario
+        The scenario; :meth:`Scenario.problem` builds its problem.
+
+    Raises
+    ------
+    UnknownNameError
+        For a name that is neither a bundled scenario nor an existing file.
+    InvalidParameterError
+        For a file that cannot be read or is malformed TOML, an unknown section or key, a
+        value of the wrong type, or a bad override.
+
+    Examples
+    --------
+    >>> import emsopt
+    >>> emsopt.load_scenario("car-udds").name
+    'car-udds'
+    """
     p = Path(str(name_or_path))
     if p.suffix == ".toml" or p.exists():
         try:

@@ -58,7 +58,21 @@ class Cell:
 
     ``fingerprint`` is what the cell's identity hashes: the scenario's resolved values (with the
     overrides applied, so an edited scenario file is a new cell), the method, its resolved
-    options (defaults included) and whether the bound is computed."""
+    options (defaults included) and whether the bound is computed.
+
+    Parameters
+    ----------
+    scenario : str
+        A bundled scenario name or scenario file, or ``family:KIND:SEED``.
+    method : str
+        A registered method's name.
+    overrides : tuple
+        ((key as given, value), ...): scenario keys, values in the schema's types.
+    options : tuple
+        ((option, value), ...): method options as given.
+    fingerprint : str, optional
+        What the cell's identity hashes (above).
+    """
 
     scenario: str
     method: str
@@ -68,9 +82,17 @@ class Cell:
 
     @property
     def cell_id(self) -> str:
+        """The cell's key: 16 hex digits of the SHA-1 of its fingerprint."""
         return hashlib.sha1(self.fingerprint.encode()).hexdigest()[:16]
 
     def parameters(self) -> dict:
+        """The cell's parameter values, as the table's columns hold them.
+
+        Returns
+        -------
+        dict
+            Scenario key -> value, and ``METHOD.OPTION`` -> value.
+        """
         out = dict(self.overrides)
         out.update({f"{self.method}.{k}": v for k, v in self.options})
         return out
@@ -87,8 +109,38 @@ def _plain_value(v):
 
 def grid_cells(scenarios, methods, parameters: dict | None = None, method_options=None,
                bound: bool = True):  # fmt: skip
-    """The cells of a grid (see the module doc); validates every name, key and value first
-    (in the calling process, so that no cell fails for a mistake in the grid itself)."""
+    """The cells of a grid (see the module doc).
+
+    Validates every name, key and value first (in the calling process, so that no cell fails
+    for a mistake in the grid itself).
+
+    Parameters
+    ----------
+    scenarios : sequence of str
+        Bundled scenario names or paths of scenario files.
+    methods : sequence of str
+        Registered method names.
+    parameters : dict, optional
+        Key -> values (scenario keys, or METHOD.OPTION for one method's cells).
+    method_options : dict, optional
+        Method -> options held fixed in every cell of that method.
+    bound : bool, default True
+        Whether the cells compute the bound (part of their identity).
+
+    Returns
+    -------
+    list of Cell
+        The cells, one per distinct cell id, in the grid's order.
+
+    Raises
+    ------
+    InvalidParameterError
+        For an empty grid, a parameter without values, an unknown scenario key or method
+        option, options for a method that is not swept, two parameters that are the same
+        key, or a value of the wrong type.
+    UnknownNameError
+        For an unknown method or scenario.
+    """
     from .methods import get_method
     from .scenario import SCHEMA, _coerce, load_scenario, resolve_key
 
@@ -161,9 +213,26 @@ _BOUNDS: dict = {}
 
 
 def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1) -> dict:
-    """Run one cell (in a worker): the row of the table. Never raises for an emsopt error or a
-    solver failure: the row's ``error`` says what happened; a bound that fails leaves the
-    method's result and says why in ``bound_error``."""
+    """Run one cell (in a worker): the row of the table.
+
+    Never raises for an emsopt error or a solver failure: the row's ``error`` says what
+    happened; a bound that fails leaves the method's result and says why in ``bound_error``.
+
+    Parameters
+    ----------
+    cell : Cell
+        The cell.
+    bound : bool, default True
+        Compute the problem's bound (once per problem in this process) and the gap.
+    numba_threads : int, default 1
+        Numba threads for the cell.
+
+    Returns
+    -------
+    dict
+        The row: the cell's key and parameters, the metrics, the bound's columns, ``error``,
+        ``cell_wall_s`` [s] and ``worker``.
+    """
     import os
     import socket
 
@@ -207,8 +276,29 @@ def _error_text(exc) -> str:
 
 
 def cell_problem(scenario: str, overrides: tuple):
-    """The problem of a cell: a scenario (bundled name or file) with its overrides, or a
-    problem of the seeded family, named ``family:KIND:SEED`` (emsopt.family)."""
+    """The problem of a cell.
+
+    A scenario (bundled name or file) with its overrides, or a problem of the seeded family,
+    named ``family:KIND:SEED`` (emsopt.family).
+
+    Parameters
+    ----------
+    scenario : str
+        A bundled scenario name or scenario file, or ``family:KIND:SEED``.
+    overrides : tuple
+        ((key, value), ...) scenario overrides (not used for the family).
+
+    Returns
+    -------
+    PowerSplitProblem
+        The problem.
+
+    Raises
+    ------
+    EmsoptError
+        Whatever :func:`load_scenario`, :meth:`Scenario.problem` or
+        :func:`emsopt.family.random_problem` raise.
+    """
     if scenario.startswith("family:"):
         from .family import random_problem
 
@@ -220,9 +310,25 @@ def cell_problem(scenario: str, overrides: tuple):
 
 
 def problem_bound(scenario: str, overrides: tuple, problem=None) -> tuple:
-    """(bound [J] or None, error text, the bound program's solver status) of one cell problem:
-    the convex relaxation's certified bound. In a sweep it is a task of its own, once per
-    problem, ahead of the cells."""
+    """The convex relaxation's certified bound of one cell problem.
+
+    In a sweep it is a task of its own, once per problem, ahead of the cells. Never raises
+    for an emsopt error or a solver failure: the error text says what happened.
+
+    Parameters
+    ----------
+    scenario : str
+        The cell's scenario (as :func:`cell_problem` takes it).
+    overrides : tuple
+        The cell's scenario overrides.
+    problem : PowerSplitProblem, optional
+        The problem, where it is already built.
+
+    Returns
+    -------
+    tuple
+        (bound [J] or None, error text, the bound program's solver status).
+    """
     try:
         if problem is None:
             problem = cell_problem(scenario, overrides)
@@ -243,7 +349,20 @@ def _with_bound(row: dict, bound: tuple) -> dict:
 
 
 class Table:
-    """The sweep's CSV table: fixed columns, rows appended one line at a time."""
+    """The sweep's CSV table: fixed columns, rows appended one line at a time.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The CSV file (its folder must exist).
+    parameter_keys : sequence of str
+        The parameter columns (between the key columns and the metrics).
+
+    Raises
+    ------
+    InvalidParameterError
+        For a path that does not end in .csv or whose folder does not exist.
+    """
 
     def __init__(self, path, parameter_keys):
         from .result import METRIC_FIELDS
@@ -260,9 +379,22 @@ class Table:
 
     @contextlib.contextmanager
     def exclusive(self):
-        """Hold the table's lock (an advisory lock on ``<table>.lock``, released by the OS
-        when the process ends, however it ends) for one sweep: a second sweep on the same
-        table is refused at once instead of running every cell again beside the first."""
+        """Hold the table's lock for one sweep (a context manager).
+
+        An advisory lock on ``<table>.lock``, released by the OS when the process ends,
+        however it ends: a second sweep on the same table is refused at once instead of
+        running every cell again beside the first.
+
+        Yields
+        ------
+        Table
+            This table.
+
+        Raises
+        ------
+        InvalidParameterError
+            Where the lock file cannot be created, or another sweep holds the lock.
+        """
         lock_path = self.path.with_name(self.path.name + ".lock")
         try:
             fh = open(lock_path, "a+")
@@ -282,12 +414,29 @@ class Table:
             fh.close()
 
     def finished(self, retry_failed: bool) -> dict:
-        """cell_id -> error ('' for a success) of the rows already in the table. Checks first
-        that the header is this sweep's; a last line a kill cut short is cut off in place.
-        Rows of cells that will run again (a worker failure stopped them; with
+        """The rows already in the table, as cell_id -> error.
+
+        Checks first that the header is this sweep's; a last line a kill cut short is cut off
+        in place. Rows of cells that will run again (a worker failure stopped them; with
         ``retry_failed`` every failed one) and older duplicates of a cell id are removed from
         the table (rewritten whole and replaced atomically), so that every cell keeps exactly
-        one row. Call it holding ``exclusive()``."""
+        one row. Call it holding ``exclusive()``.
+
+        Parameters
+        ----------
+        retry_failed : bool
+            Whether the cells whose row records an error run again.
+
+        Returns
+        -------
+        dict
+            Cell id -> error ('' for a success) of the cells that do not run again.
+
+        Raises
+        ------
+        InvalidParameterError
+            Where the file holds another sweep's table (its columns differ).
+        """
         if not self.path.exists():
             return {}
         raw = self.path.read_bytes()
@@ -333,6 +482,15 @@ class Table:
         os.replace(tmp, self.path)
 
     def append(self, row: dict) -> None:
+        """Append one row (one ``write`` of a whole line, flushed).
+
+        The header comes first in a new file.
+
+        Parameters
+        ----------
+        row : dict
+            Column -> value; missing columns are left empty, others ignored.
+        """
         new = not self.path.exists() or self.path.stat().st_size == 0
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=self.columns, extrasaction="ignore",
@@ -417,21 +575,56 @@ class _Progress:
 def sweep(scenarios, methods, parameters=None, *, out, method_options=None, scheduler=None,
           workers: int = 2, threads_per_worker: int = 1, bound: bool = True,
           retry_failed: bool = False, progress: bool = True):  # fmt: skip
-    """Run the grid's cells on Dask and return their rows (a pandas DataFrame, in the grid's
-    order; the file may hold more cells of the same table from other runs).
+    """Run the grid's cells on Dask and return their rows.
 
-    Args:
-        scenarios: bundled scenario names or paths of scenario files.
-        methods: registered method names.
-        parameters: key -> values (scenario keys, or METHOD.OPTION for one method's cells).
-        out: the CSV file; finished cells already in it are skipped (see the module doc).
-        method_options: method -> options held fixed in every cell of that method.
-        scheduler: address of an existing Dask scheduler (None: a local cluster of
-            ``workers`` processes; with an address, ``workers`` is not used).
-        workers: processes of the local cluster; threads_per_worker: numba threads per cell.
-        bound: fill gap_pct with the convex relaxation's bound of each cell's problem.
-        retry_failed: run again the cells whose earlier row records an error.
-        progress: a progress bar on stderr.
+    A cell is (scenario, method, parameter values); a failed cell is recorded in its row and
+    the sweep goes on. The table is resumable (see the module doc).
+
+    Parameters
+    ----------
+    scenarios : sequence of str
+        Bundled scenario names or paths of scenario files.
+    methods : sequence of str
+        Registered method names.
+    parameters : dict, optional
+        Key -> values (scenario keys, or METHOD.OPTION for one method's cells).
+    out : str or pathlib.Path
+        The CSV file; finished cells already in it are skipped (see the module doc).
+    method_options : dict, optional
+        Method -> options held fixed in every cell of that method.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (None: a local cluster of ``workers``
+        processes; with an address, ``workers`` is not used).
+    workers : int, default 2
+        Processes of the local cluster, 1 to ``MAX_WORKERS``.
+    threads_per_worker : int, default 1
+        Numba threads per cell, 1 to ``MAX_WORKERS``.
+    bound : bool, default True
+        Fill gap_pct with the convex relaxation's bound of each cell's problem.
+    retry_failed : bool, default False
+        Run again the cells whose earlier row records an error.
+    progress : bool, default True
+        A progress bar on stderr.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per cell, in the grid's order (the file may hold more cells of the same
+        table from other runs).
+
+    Raises
+    ------
+    InvalidParameterError
+        For a mistake in the grid (an empty grid, an unknown key or option, a bad value), an
+        output that does not end in .csv, is in a missing folder, holds another sweep's
+        table or is being written by another sweep, workers or threads out of range, or a
+        scheduler that cannot be reached.
+    UnknownNameError
+        For an unknown method or scenario.
+
+    See Also
+    --------
+    compare_sweep : Runs :func:`compare` for every value of one key, in the calling process.
     """
     cells = grid_cells(scenarios, methods, parameters, method_options, bound)
     return run_cells(cells, out=out, scheduler=scheduler, workers=workers,
@@ -442,9 +635,43 @@ def sweep(scenarios, methods, parameters=None, *, out, method_options=None, sche
 def run_cells(cells, *, out, scheduler=None, workers: int = 2, threads_per_worker: int = 1,
               bound: bool = True, retry_failed: bool = False, progress: bool = True,
               label: str = "sweep"):  # fmt: skip
-    """Run cells on Dask into the table ``out`` (resumable; see the module doc) and return
-    their rows in the cells' order (a pandas DataFrame). ``sweep`` and ``emsopt.family``
-    call it with their own cells."""
+    """Run cells on Dask into the table ``out`` (resumable; see the module doc).
+
+    ``sweep`` and ``emsopt.family`` call it with their own cells.
+
+    Parameters
+    ----------
+    cells : sequence of Cell
+        The cells.
+    out : str or pathlib.Path
+        The CSV file; finished cells already in it are skipped.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (None: a local cluster).
+    workers : int, default 2
+        Processes of the local cluster, 1 to ``MAX_WORKERS``.
+    threads_per_worker : int, default 1
+        Numba threads per cell, 1 to ``MAX_WORKERS``.
+    bound : bool, default True
+        Fill gap_pct with the convex relaxation's bound of each cell's problem.
+    retry_failed : bool, default False
+        Run again the cells whose earlier row records an error.
+    progress : bool, default True
+        A progress bar on stderr.
+    label : str, default "sweep"
+        The run's name in messages and the progress bar.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The cells' rows, in the cells' order.
+
+    Raises
+    ------
+    InvalidParameterError
+        For workers or threads out of range, an output that does not end in .csv, is in a
+        missing folder, holds another sweep's table or is being written by another sweep, or
+        a scheduler that cannot be reached.
+    """
     import pandas as pd
 
     if not (1 <= int(workers) <= MAX_WORKERS and 1 <= int(threads_per_worker) <= MAX_WORKERS):
