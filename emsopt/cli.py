@@ -151,7 +151,7 @@ def cmd_compare(args):
         key, raw = next(iter(_pairs(args.sweep, "--sweep", "KEY=V1,V2,...").items()))
         values = [_parse_value(v) for v in _split_values(raw)]
         prepare_outputs()
-        comp = compare_sweep(scenario, key, values, names, **per)
+        comp = compare_sweep(scenario, key, values, names, progress=_progress, **per)
         print(comp.comparisons[0].problem.describe())
     else:
         problem = scenario.problem()
@@ -285,7 +285,7 @@ def _make_folder(path) -> Path:
 
 def _progress(i, n, name, result):
     """One line per finished method on stderr (a comparison of every method takes a while)."""
-    print(f"  [{i}/{n}] {name:<24} {result.status:<18} {result.solve_time_s:8.2f} s",
+    print(f"  [{i}/{n}] {name:<32} {result.status:<18} {result.solve_time_s:8.2f} s",
           file=sys.stderr, flush=True)  # fmt: skip
 
 

@@ -404,11 +404,13 @@ class SweepComparison:
         self.table.to_csv(path, index=False)
 
 
-def compare_sweep(scenario, key: str, values, methods=None, **per_method_options):
+def compare_sweep(scenario, key: str, values, methods=None, *, progress=None,
+                  **per_method_options):  # fmt: skip
     """Run :func:`compare` for every value of ``key``: a scenario key (as ``--set`` takes it,
     e.g. ``soc_batt_initial``) or a method option ``METHOD.OPTION`` of a compared method
     (e.g. ``moving_average.battery_horizon``). ``scenario`` is a :class:`~emsopt.Scenario`.
-    Methods a method-option sweep does not touch are run once."""
+    Methods a method-option sweep does not touch are run once. ``progress``, if given, is
+    called as progress(i, n, label, result) after each run (label: "KEY=VALUE method")."""
     from .scenario import resolve_key
     from .solve import solve
 
@@ -419,6 +421,14 @@ def compare_sweep(scenario, key: str, values, methods=None, **per_method_options
         raise InvalidParameterError(f"sweep of '{key}': no values given")
     method, dot, option = key.partition(".")
     comps = []
+    done = [0]
+    total = len(values) * len(names)
+
+    def report(value, name, result):
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], total, f"{key}={value} {name}", result)
+
     if dot and method in method_names():
         if method not in names:
             raise InvalidParameterError(
@@ -435,17 +445,20 @@ def compare_sweep(scenario, key: str, values, methods=None, **per_method_options
                 if name == method:
                     opts[option] = value
                     results.append(solve(problem, name, **opts))
+                    report(value, name, results[-1])
                     continue
                 if name not in fixed:
                     fixed[name] = solve(problem, name, **opts)
                 results.append(fixed[name])
+                report(value, name, fixed[name])
             fill_gaps(problem, results)
             comps.append(Comparison(problem, results))
     else:
         resolve_key(key)  # an unknown scenario key raises
         for value in values:
             problem = scenario.with_overrides({key: value}).problem()
-            comps.append(compare(problem, names, **per_method_options))
+            comps.append(compare(problem, names, progress=lambda i, n, name, r, v=value:
+                                 report(v, name, r), **per_method_options))  # fmt: skip
     return SweepComparison(key, values, comps)
 
 
