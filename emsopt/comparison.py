@@ -186,7 +186,19 @@ def method_class(method: str, options: dict | None = None) -> str:
 
 @dataclass
 class Comparison:
-    """Results of several methods on one problem."""
+    """Results of several methods on one problem, with their table, figures and report.
+
+    Parameters
+    ----------
+    problem : PowerSplitProblem
+        The problem every result ran on.
+    results : list of Result
+        One result per method, in the order compared.
+
+    See Also
+    --------
+    compare : builds a Comparison by running the methods.
+    """
 
     problem: PowerSplitProblem
     results: list[Result]
@@ -199,7 +211,9 @@ class Comparison:
 
     @property
     def table(self):
-        """One row per method: architecture.md section 7 metrics plus what the method knows."""
+        """One row per method: architecture.md section 7 metrics plus what the method knows
+        (pandas DataFrame indexed by method; ``improvement_pct`` is against battery only
+        without recuperation)."""
         import pandas as pd
 
         rows = []
@@ -219,7 +233,19 @@ class Comparison:
         return max(own + refs) if own or refs else None
 
     def to_json(self, path=None) -> str:
-        """A list of objects, one per method, with the architecture.md section 7 names (and extras)."""
+        """The results as JSON: a list of objects, one per method, with the architecture.md
+        section 7 names (and extras).
+
+        Parameters
+        ----------
+        path : str or path-like, optional
+            Also write the text to this file.
+
+        Returns
+        -------
+        str
+            The JSON text.
+        """
         text = json.dumps([r.to_dict() for r in self.results], indent=2, allow_nan=False)
         if path is not None:
             with open(path, "w") as fh:
@@ -227,33 +253,77 @@ class Comparison:
         return text
 
     def to_csv(self, path) -> None:
-        """The table as CSV."""
+        """Write :attr:`table` as CSV.
+
+        Parameters
+        ----------
+        path : str or path-like
+            The file to write.
+        """
         self.table.to_csv(path)
 
     def format_table(self) -> str:
         """The table for a terminal (energies in kWh, SoC in %), in two blocks of at most 100
         characters each (method names up to 28 characters): the objective and its gap, then
         the battery and the SC. The improvement is against battery only without
-        recuperation, as the footnote says."""
+        recuperation, as the footnote says.
+
+        Returns
+        -------
+        str
+            The table's text.
+        """
         return format_terminal_table(self.problem.name, self.results, self.bound_J)
 
     def thesis_table(self):
-        """The thesis's table layout (tables 3.3 to 3.5) for this one problem."""
+        """The thesis's table layout (tables 3.3 to 3.5) for this one problem, with the gap to
+        the certified lower bound as a row.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Rows (method, quantity), one column (the problem's name).
+        """
         return thesis_table({self.problem.name: self.results})
 
     def format_thesis(self) -> str:
-        """:meth:`thesis_table` for a terminal."""
+        """:meth:`thesis_table` for a terminal.
+
+        Returns
+        -------
+        str
+            One block per method, with a footnote on the improvement's reference.
+        """
         return format_thesis_table(self.thesis_table(), f"scenario {self.problem.name}")
 
     def figures(self) -> dict:
         """The comparison's figures by key (emsopt.figures.FIGURES): demand and elevation,
-        power per method, SoC per method, losses per method, gap against computing time."""
+        power per method, SoC per method, losses per method, gap against computing time.
+
+        Returns
+        -------
+        dict of str to matplotlib.figure.Figure
+            Each figure carries a one-sentence caption (emsopt.figures.caption).
+        """
         from .figures import comparison_figures
 
         return comparison_figures(self)
 
     def report(self, path) -> str:
-        """Write the self-contained HTML report (emsopt.report) to ``path``; returns it."""
+        """Write the self-contained HTML report (emsopt.report): the scenario, the table, the
+        figures with their captions and an interactive view, in one file that loads nothing
+        from the network.
+
+        Parameters
+        ----------
+        path : str or path-like
+            The HTML file to write.
+
+        Returns
+        -------
+        str
+            The path written.
+        """
         from .report import write_report
 
         return write_report(self, path)
@@ -261,7 +331,23 @@ class Comparison:
     def plot(self, methods=None):
         """Demand, battery power and both SoCs over distance (or time), each method in its
         fixed style (emsopt.figures.method_style); ``methods`` None draws the readable subset
-        (the baselines and the best of each class), "all" every method, a list those."""
+        (the baselines and the best of each class), "all" every method, a list those.
+
+        Parameters
+        ----------
+        methods : None, "all" or list of str, optional
+            Which methods to draw.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            Four panels; its caption says what to look at.
+
+        Raises
+        ------
+        InvalidParameterError
+            For a method name that is not among the results.
+        """
         import matplotlib.pyplot as plt
 
         from .figures import _set_caption, _shown_text, method_style, plain_text, select_results
@@ -324,11 +410,35 @@ def _method_list(methods) -> list[str]:
 
 def compare(problem: PowerSplitProblem, methods=None, *, bound: bool = True, progress=None,
             **per_method_options) -> Comparison:  # fmt: skip
-    """Run ``methods`` (default: every registered method) on ``problem``;
-    ``per_method_options`` maps a method name to its options dict. With ``bound`` (default),
-    the convex relaxation's certified lower bound fills gap_pct of every result (the bound of
-    a compared ``convex`` run, else one solve of it, cached per problem). ``progress``, if
-    given, is called as progress(i, n, method, result) after each method."""
+    """Run several methods on one problem through the one plant and tabulate them.
+
+    Parameters
+    ----------
+    problem : PowerSplitProblem
+        The problem every method solves.
+    methods : list of str, optional
+        Registered method names (default: every registered method).
+    bound : bool, default True
+        Fill every result's gap_pct with the convex relaxation's certified lower bound (the
+        bound of a compared ``convex`` run, else one solve of it, cached per problem).
+    progress : callable, optional
+        Called as ``progress(i, n, method, result)`` after each method.
+    **per_method_options : dict
+        Method name -> its options dict, e.g. ``dp={"grid_points": 2001}``.
+
+    Returns
+    -------
+    Comparison
+        The results in the order of ``methods``.
+
+    Raises
+    ------
+    UnknownNameError
+        For a method that is not registered.
+    InvalidParameterError
+        For an empty method list, options of a method not compared or an unknown option
+        (checked before any method runs).
+    """
     names = _method_list(methods)
     _check_options(names, per_method_options)
     results = []
@@ -355,7 +465,21 @@ def fill_gaps(problem, results) -> float | None:
 
 @dataclass
 class SweepComparison:
-    """One Comparison per value of a swept scenario key or method option."""
+    """One Comparison per value of a swept scenario key or method option.
+
+    Parameters
+    ----------
+    key : str
+        The swept key: a scenario key or ``METHOD.OPTION``.
+    values : list
+        The values swept, in order.
+    comparisons : list of Comparison
+        One per value.
+
+    See Also
+    --------
+    compare_sweep : builds a SweepComparison.
+    """
 
     key: str
     values: list
@@ -375,20 +499,52 @@ class SweepComparison:
         return pd.concat(frames, ignore_index=True)
 
     def thesis_table(self):
-        """Thesis layout: rows (method, quantity), one column per swept value."""
+        """Thesis layout: rows (method, quantity), one column per swept value.
+
+        Returns
+        -------
+        pandas.DataFrame
+            The gap to the certified lower bound is one of the rows.
+        """
         return thesis_table({v: c.results for v, c in zip(self.values, self.comparisons)})
 
     def format_thesis(self) -> str:
+        """:meth:`thesis_table` for a terminal.
+
+        Returns
+        -------
+        str
+            The columns in groups that fit 100 characters.
+        """
         name = self.comparisons[0].problem.name
         return format_thesis_table(self.thesis_table(), f"scenario {name}, sweep of {self.key}")
 
     def format_table(self) -> str:
+        """Every value's :meth:`Comparison.format_table`, one after the other.
+
+        Returns
+        -------
+        str
+            The tables' text.
+        """
         return "\n\n".join(
             f"{self.key} = {v}\n{c.format_table()}" for v, c in zip(self.values, self.comparisons)
         )
 
     def to_json(self, path=None) -> str:
-        """A list of objects, one per (value, method), each with sweep_key and sweep_value."""
+        """The results as JSON: a list of objects, one per (value, method), each with
+        sweep_key and sweep_value.
+
+        Parameters
+        ----------
+        path : str or path-like, optional
+            Also write the text to this file.
+
+        Returns
+        -------
+        str
+            The JSON text.
+        """
         rows = [
             {"sweep_key": self.key, "sweep_value": v, **r.to_dict()}
             for v, c in zip(self.values, self.comparisons)
@@ -401,16 +557,51 @@ class SweepComparison:
         return text
 
     def to_csv(self, path) -> None:
+        """Write :attr:`table` (long format) as CSV.
+
+        Parameters
+        ----------
+        path : str or path-like
+            The file to write.
+        """
         self.table.to_csv(path, index=False)
 
 
 def compare_sweep(scenario, key: str, values, methods=None, *, progress=None,
                   **per_method_options):  # fmt: skip
-    """Run :func:`compare` for every value of ``key``: a scenario key (as ``--set`` takes it,
-    e.g. ``soc_batt_initial``) or a method option ``METHOD.OPTION`` of a compared method
-    (e.g. ``moving_average.battery_horizon``). ``scenario`` is a :class:`~emsopt.Scenario`.
-    Methods a method-option sweep does not touch are run once. ``progress``, if given, is
-    called as progress(i, n, label, result) after each run (label: "KEY=VALUE method")."""
+    """Run :func:`compare` for every value of a scenario key or of a method option.
+
+    Methods a method-option sweep does not touch are run once.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario swept (``emsopt.load_scenario``).
+    key : str
+        A scenario key as ``--set`` takes it (e.g. ``soc_batt_initial``) or a method option
+        ``METHOD.OPTION`` of a compared method (e.g. ``moving_average.battery_horizon``).
+    values : iterable
+        The values of ``key``.
+    methods : list of str, optional
+        Registered method names (default: every registered method).
+    progress : callable, optional
+        Called as ``progress(i, n, label, result)`` after each run, label "KEY=VALUE method".
+    **per_method_options : dict
+        Method name -> its options dict, held fixed.
+
+    Returns
+    -------
+    SweepComparison
+        One Comparison per value.
+
+    Raises
+    ------
+    InvalidParameterError
+        For no values, an unknown scenario key or option, or a method option of a method
+        that is not compared.
+    UnknownNameError
+        For a method that is not registered.
+    """
     from .scenario import resolve_key
     from .solve import solve
 
