@@ -34,7 +34,7 @@ TABLE_COLUMNS = (
     ("method", "method", "s"),
     ("class", "knows", "s"),
     ("status", "status", "s"),
-    ("objective_J", "battery chemical energy [kWh]", "kwh"),
+    ("objective_J", "objective: battery chemical energy + c_I sum I_B^2 dt [kWh]", "kwh"),
     ("gap_pct", "gap to the certified lower bound [%]", ".3f"),
     ("soc_batt_final", "final battery SoC [%]", "pct"),
     ("c_rate_max", "max C-rate [1/h]", ".3f"),
