@@ -8,6 +8,7 @@ import numpy as np
 
 from . import _validate as check
 from ._validate import MAX_CELLS
+from .ageing import CycleLifeModel
 from .errors import InvalidParameterError
 
 
@@ -43,6 +44,9 @@ class Battery:
         Upper end of the allowed SoC window [-] (fraction), > ``soc_min``.
     name : str, default "battery"
         A label (not compared).
+    cycle_life : CycleLifeModel, optional
+        The cells' cycle-life model, for the wear of the battery (emsopt.ageing; default
+        Wang et al. 2011's graphite/LiFePO4 fit at 25 C).
 
     Raises
     ------
@@ -78,6 +82,7 @@ class Battery:
     soc_min: float = 0.1
     soc_max: float = 1.0
     name: str = field(default="battery", compare=False)
+    cycle_life: CycleLifeModel = field(default_factory=CycleLifeModel)
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -110,12 +115,35 @@ class Battery:
         set_(self, "soc_min", check.fraction("battery soc_min", self.soc_min))
         set_(self, "soc_max", check.fraction("battery soc_max", self.soc_max))
         check.window("battery SoC window (soc_min, soc_max)", self.soc_min, self.soc_max)
+        if not isinstance(self.cycle_life, CycleLifeModel):
+            raise InvalidParameterError(
+                f"battery cycle_life: expected an emsopt.ageing.CycleLifeModel, got "
+                f"{type(self.cycle_life).__name__}"
+            )
 
     # --- pack quantities ----------------------------------------------------------------------
     @property
     def capacity_ah(self) -> float:
         """Pack capacity Q [A h]."""
         return self.cells_parallel * self.cell_capacity_ah
+
+    def wear_pct(self, current_a, dt_s):
+        """The capacity each stage costs the pack [% of nominal] (its cycle-life model's
+        severity-weighted Ah-throughput, formulations/ageing.md).
+
+        Parameters
+        ----------
+        current_a : array_like
+            Battery current per stage [A].
+        dt_s : array_like
+            Stage durations [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            Wear per stage [%].
+        """
+        return self.cycle_life.wear_pct(current_a, dt_s, self.capacity_ah)
 
     @property
     def capacity_as(self) -> float:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+from .ageing import CycleLifeModel
 from .battery import Battery
 from .converter import Converter
 from .errors import InvalidParameterError, UnknownNameError
@@ -76,6 +77,19 @@ SCHEMA = {
         "Efficiency [-]": "efficiency",
     },
     "auxiliary": {"Auxiliary power [W]": "auxiliary_power_w"},
+}
+# The battery cells' cycle-life model (emsopt.ageing, formulations/ageing.md): optional keys of
+# [battery]; a key left out takes Wang et al. (2011)'s value.
+BATTERY_CYCLE_LIFE = {
+    "Cycle-life C-rates [1/h]": "c_rates",
+    "Cycle-life pre-exponential factors [-]": "pre_exponential",
+    "Cycle-life activation energy [J/mol]": "activation_energy_j_mol",
+    "Cycle-life C-rate coefficient [J/mol]": "c_rate_coefficient_j_mol",
+    "Cycle-life throughput exponent [-]": "exponent",
+    "Cycle-life test cell capacity [A.h]": "test_cell_capacity_ah",
+    "Cell temperature [K]": "temperature_k",
+    "End-of-life capacity loss [%]": "end_of_life_loss_pct",
+    "Nominal C-rate [1/h]": "nominal_c_rate",
 }
 # The motor's efficiency comes either from the loss model or from a measured map.
 MOTOR_LOSS_MODEL = {
@@ -290,7 +304,10 @@ class ParameterSet:
             vehicle=Vehicle(**args("vehicle", SCHEMA["vehicle"]), name=self.name),
             gearbox=Gearbox(**args("gearbox", SCHEMA["gearbox"])),
             motor=motor,
-            battery=Battery(**args("battery", SCHEMA["battery"])),
+            battery=Battery(
+                **args("battery", SCHEMA["battery"]),
+                cycle_life=CycleLifeModel(**args("battery", BATTERY_CYCLE_LIFE)),
+            ),
             supercapacitor=Supercapacitor(**args("supercapacitor", SCHEMA["supercapacitor"])),
             converter=Converter(**args("converter", SCHEMA["converter"])),
             auxiliary_power_w=v["auxiliary"]["Auxiliary power [W]"],
@@ -357,6 +374,8 @@ def load_parameter_set(name_or_path) -> ParameterSet:
         if section == "motor":
             allowed.update(MOTOR_LOSS_MODEL)
             allowed.update(MOTOR_MAP)
+        if section == "battery":
+            allowed.update(BATTERY_CYCLE_LIFE)
         values[section], sources[section] = {}, {}
         for key, entry in data[section].items():
             if key not in allowed:

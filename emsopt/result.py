@@ -11,7 +11,8 @@ from .physics import COL, objective_j
 
 # architecture.md section 7: the JSON fields of every result, in this order.
 METRIC_FIELDS = (
-    "method", "status", "objective_J", "battery_chemical_energy_J", "soc_batt_initial",
+    "method", "status", "objective_J", "battery_chemical_energy_J", "battery_wear_pct",
+    "soc_batt_initial",
     "soc_batt_final", "soc_batt_delta", "soc_sc_initial", "soc_sc_final", "c_rate_mean",
     "c_rate_max", "c_rate_std", "improvement_pct", "battery_loss_J", "sc_loss_J",
     "converter_loss_J", "friction_brake_J", "ledger_residual", "solve_time_s", "lower_bound_J",
@@ -214,6 +215,9 @@ class Result:
             "status": self.status,
             "objective_J": objective,
             "battery_chemical_energy_J": chem,
+            # capacity the trip cost the battery [% of nominal], from its cycle-life model on
+            # the simulated current (emsopt.ageing, formulations/ageing.md)
+            "battery_wear_pct": float(p.battery.wear_pct(i_b, dt).sum()),
             "soc_batt_initial": float(self.soc[0]),
             "soc_batt_final": float(self.soc[-1]),
             "soc_batt_delta": d_soc,
