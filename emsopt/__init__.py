@@ -9,7 +9,8 @@ The public names, by what they are for:
 * the vehicle: :class:`ParameterSet` (:func:`load_parameter_set`,
   :func:`bundled_parameter_sets`) and the components it builds, :class:`Powertrain`,
   :class:`Vehicle`, :class:`Gearbox`, :class:`Motor`, :class:`Battery`,
-  :class:`Supercapacitor`, :class:`Converter`;
+  :class:`Supercapacitor`, :class:`Converter`, and the battery cells' cycle-life model
+  :class:`CycleLifeModel` (the wear every result reports);
 * the problem: :func:`build_stages` (:class:`Stages`), :class:`PowerSplitProblem`, or a
   :class:`Scenario` (:func:`load_scenario`, :func:`bundled_scenarios`) that builds both;
   :mod:`emsopt.family`, the seeded problem family;
@@ -29,6 +30,7 @@ Examples
 """
 
 from . import family
+from .ageing import CycleLifeModel
 from .battery import Battery
 from .comparison import Comparison, SweepComparison, compare, compare_sweep
 from .converter import Converter
@@ -62,7 +64,7 @@ from .vehicle import Vehicle
 __version__ = "0.1.0"
 
 __all__ = [
-    "family", "Battery", "Comparison", "compare", "compare_sweep", "SweepComparison", "Converter", "EmsoptError", "InfeasibleProblemError",
+    "family", "CycleLifeModel", "Battery", "Comparison", "compare", "compare_sweep", "SweepComparison", "Converter", "EmsoptError", "InfeasibleProblemError",
     "InvalidParameterError", "InvalidRouteError", "SolverError", "UnknownNameError",
     "VehicleLimitError", "Gearbox", "get_method", "method_names", "register", "Motor",
     "ParameterSet", "bundled_parameter_sets", "load_parameter_set", "Plan", "PlantState",
