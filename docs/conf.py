@@ -61,8 +61,11 @@ try:
     import jupyter_server_mathjax
 
     _mathjax = Path(jupyter_server_mathjax.__file__).parent / "static"
-except ImportError:  # pragma: no cover - the docs extra installs it
-    _mathjax = None
+except ImportError:  # the docs extra installs it; a CDN would break "works offline"
+    raise RuntimeError(
+        "docs: jupyter-server-mathjax is not installed (pip install -e '.[docs]'); the site "
+        "uses its local MathJax instead of a CDN"
+    ) from None
 html_static_path = []
 if _mathjax is not None:
     (GENERATED / "static").mkdir(parents=True, exist_ok=True)
