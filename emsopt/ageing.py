@@ -37,6 +37,9 @@ import numpy as np
 from .errors import InvalidParameterError
 
 GAS_CONSTANT = 8.314462618  # R [J/(mol K)]
+# the prices of the economic wear weight (economic_wear_weight)
+PACK_PRICE_EUR_PER_KWH = 150.0  # a replacement pack: about BloombergNEF's 2023 average, 139 USD/kWh
+ENERGY_PRICE_EUR_PER_KWH = 0.25  # assumption: electricity for a depot or a household, EU 2024
 
 
 @dataclass(frozen=True)
@@ -191,3 +194,118 @@ class CycleLifeModel:
         n_nom = self.cycles_to_end_of_life(self.nominal_c_rate)
         throughput = i * np.asarray(dt_s, dtype=float) / 3600.0  # [A h]
         return self.end_of_life_loss_pct * self.severity(c) * throughput / (capacity_ah * n_nom)
+
+
+def economic_wear_weight(battery, pack_price_eur_per_kwh: float = PACK_PRICE_EUR_PER_KWH,
+                         energy_price_eur_per_kwh: float = ENERGY_PRICE_EUR_PER_KWH) -> float:  # fmt: skip
+    """The wear weight w [J per % of capacity] at which a per cent of the battery's capacity
+    costs what the energy costs: the pack's replacement price spread over the capacity it may
+    lose (``end_of_life_loss_pct``), over the price of a joule of energy.
+
+    Parameters
+    ----------
+    battery : Battery
+        The pack (its nominal energy: capacity times the open-circuit voltage at SoC 0.5).
+    pack_price_eur_per_kwh : float, default PACK_PRICE_EUR_PER_KWH
+        Price of a replacement pack [EUR/kWh of nominal energy].
+    energy_price_eur_per_kwh : float, default ENERGY_PRICE_EUR_PER_KWH
+        Price of the energy [EUR/kWh].
+
+    Returns
+    -------
+    float
+        w [J per %]; for the thesis bus (77 kWh at the Voc of SoC 0.5) about 8.3e9 J per %.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a price that is not a number > 0.
+    """
+    for name, v in (("pack_price_eur_per_kwh", pack_price_eur_per_kwh),
+                    ("energy_price_eur_per_kwh", energy_price_eur_per_kwh)):  # fmt: skip
+        if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                and v > 0):  # fmt: skip
+            raise InvalidParameterError(
+                f"economic_wear_weight: {name}={v!r}; valid is a number > 0"
+            )
+    energy_kwh = float(battery.ocv(0.5)) * battery.capacity_ah / 1000.0
+    eur_per_pct = pack_price_eur_per_kwh * energy_kwh / battery.cycle_life.end_of_life_loss_pct
+    return eur_per_pct / (energy_price_eur_per_kwh / 3.6e6)
+
+
+def wear_rate_minorant(model: CycleLifeModel, c_max: float, samples: int = 4001,
+                       lines: int = 24):  # fmt: skip
+    """Lines under the wear rate's shape f(c) = c sigma(c) on [0, c_max]: (alpha, beta) with
+    f(c) >= max_m (alpha_m c + beta_m) for every c in [0, c_max], alpha_m >= 0 (a convex,
+    nondecreasing minorant: formulations/ageing.md section 4).
+
+    The lower convex hull of f sampled on a grid that holds the fitted C-rates (where f has
+    kinks), its edges lowered by the largest gap a chord of the grid can leave above f: on an
+    interval of width h without a kink, chord - f <= M h^2 / 8 with M the largest positive
+    f'' there (f'' analytic, taken at both ends and doubled). Any subset of the hull's edges
+    is still a minorant; ``lines`` of them are kept, spread along the hull.
+
+    Parameters
+    ----------
+    model : CycleLifeModel
+        The cells' cycle-life model.
+    c_max : float
+        The largest C-rate [1/h] the battery can reach (its current limits over its capacity).
+    samples : int, default 4001
+        Grid points.
+    lines : int, default 24
+        Lines kept at most.
+
+    Returns
+    -------
+    alpha : numpy.ndarray
+        Slopes [-] (per unit of C-rate), >= 0.
+    beta : numpy.ndarray
+        Intercepts [-].
+    """
+    c_max = float(c_max)
+    kinks = [c for c in model.c_rates if 0.0 < c < c_max]
+    grid = np.unique(np.concatenate([np.linspace(0.0, c_max, samples), kinks]))
+    f = grid * model.severity(grid)
+    # lower convex hull (monotone chain)
+    hull = []
+    for i in range(grid.size):
+        while len(hull) >= 2:
+            a, b = hull[-2], hull[-1]
+            cross = (grid[b] - grid[a]) * (f[i] - f[a]) - (f[b] - f[a]) * (grid[i] - grid[a])
+            if cross > 0:
+                break
+            hull.pop()
+        hull.append(i)
+    hull = np.array(hull)
+    # the chord allowance: M h^2 / 8 per grid interval, M the positive part of f'' (doubled)
+    d2 = np.maximum(_second_derivative(model, grid), 0.0)
+    m = 2.0 * np.maximum(d2[:-1], d2[1:])
+    allowance = float(np.max(m * np.diff(grid) ** 2 / 8.0)) if grid.size > 1 else 0.0
+    x0, x1 = grid[hull[:-1]], grid[hull[1:]]
+    slope = (f[hull[1:]] - f[hull[:-1]]) / (x1 - x0)
+    icpt = f[hull[:-1]] - slope * x0 - allowance
+    keep = np.unique(np.linspace(0, slope.size - 1, min(lines, slope.size)).round().astype(int))
+    alpha, beta = slope[keep], icpt[keep]
+    return np.maximum(alpha, 0.0), np.where(alpha >= 0.0, beta, -allowance)
+
+
+def _second_derivative(model: CycleLifeModel, c):
+    """f''(c) of f = c sigma(c), exact on each linear piece of B (one-sided at the kinks: the
+    piece to the right): sigma'/sigma = p (B'/B + beta), sigma''/sigma = (sigma'/sigma)^2 -
+    p (B'/B)^2, f'' = 2 sigma' + c sigma''."""
+    c = np.asarray(c, dtype=float)
+    cr, b_fit = np.asarray(model.c_rates), np.asarray(model.pre_exponential)
+    i = np.clip(np.searchsorted(cr, c, side="right") - 1, 0, max(cr.size - 2, 0))
+    slope_b = np.zeros_like(c)
+    if cr.size > 1:
+        inside = (c >= cr[0]) & (c < cr[-1])
+        slope_b = np.where(inside, (b_fit[i + 1] - b_fit[i]) / (cr[i + 1] - cr[i]), 0.0)
+    b = np.interp(c, cr, b_fit)
+    p = 1.0 / model.exponent
+    beta = model.c_rate_coefficient_j_mol / (GAS_CONSTANT * model.temperature_k)
+    sig = model.severity(c)
+    phi = p * (slope_b / b + beta)
+    sig1 = sig * phi
+    sig2 = sig * (phi * phi - p * (slope_b / b) ** 2)
+    return 2.0 * sig1 + c * sig2

@@ -356,10 +356,15 @@ def _run(soc0, e0, u_req, brake_req, p_d, brake_cap, dt, soc_bp, voc_tab, r_tab,
                                      eta, p_rated, out, k)  # fmt: skip
 
 
-def objective_j(out, dt, current_weight):
+def objective_j(out, dt, current_weight, wear_weight=0.0, battery=None):
     """The problem's objective [J] of plant rows ``out`` (plant_step's columns) over stages of
-    duration dt [s]: sum (P_chem + c_I I_B^2) dt (architecture.md section 4)."""
-    return float(np.dot(out[:, COL["P_chem"]] + current_weight * out[:, COL["I_B"]] ** 2, dt))
+    duration dt [s]: sum (P_chem + c_I I_B^2) dt, plus w times the battery's wear [%] where
+    the wear weight w [J per %] is not 0 (architecture.md section 4, formulations/ageing.md);
+    ``battery`` (its cycle-life model) is needed then."""
+    j = float(np.dot(out[:, COL["P_chem"]] + current_weight * out[:, COL["I_B"]] ** 2, dt))
+    if wear_weight:
+        j += wear_weight * float(battery.wear_pct(out[:, COL["I_B"]], dt).sum())
+    return j
 
 
 @njit(cache=True)

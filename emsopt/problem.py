@@ -8,7 +8,7 @@ import numpy as np
 
 from . import _validate as check
 from .errors import InfeasibleProblemError, InvalidParameterError
-from .physics import PlantParameters, terminal_power
+from .physics import PlantParameters, objective_j, terminal_power
 from .powertrain import Powertrain
 from .route import Route
 from .stages import Stages
@@ -140,6 +140,11 @@ class PowerSplitProblem:
         the window, the thesis's choice) or "free".
     current_weight : float, default 0.0
         Weight c_I [W/A^2] of the battery stress term c_I I_B^2; 0 to 1e3.
+    wear_weight_j_per_pct : float, default 0.0
+        Weight w [J per % of the battery's capacity] of the battery's wear in the objective
+        (formulations/ageing.md): 0, the default, optimises energy alone as the seed thesis
+        does; ``emsopt.ageing.economic_wear_weight(battery)`` is the weight of a replacement
+        price against an energy price. 0 to 1e15.
     name : str, default "problem"
         A label (the scenario's name).
     route : Route, optional
@@ -178,6 +183,7 @@ class PowerSplitProblem:
     soc_sc_window: tuple | None = None
     terminal_sc: str = "sustain"
     current_weight: float = 0.0
+    wear_weight_j_per_pct: float = 0.0
     name: str = "problem"
     route: Route | None = None
     cache: ProblemCache = field(default_factory=lambda: ProblemCache(), init=False, repr=False,
@@ -218,9 +224,29 @@ class PowerSplitProblem:
         # "inf kWh" objective with status ok)
         self.current_weight = check.positive("current_weight", self.current_weight,
                                              allow_zero=True, maximum=1e3)  # fmt: skip
+        self.wear_weight_j_per_pct = check.positive(
+            "wear_weight_j_per_pct", self.wear_weight_j_per_pct, allow_zero=True, maximum=1e15
+        )
         self._check_static_feasibility()
 
     # --- derived quantities -----------------------------------------------------------------
+    def objective_j(self, out) -> float:
+        """The objective [J] of plant rows ``out`` (physics.COLUMNS, one row per stage):
+        chemical energy, c_I sum I_B^2 dt and w times the battery's wear (physics.objective_j).
+
+        Parameters
+        ----------
+        out : numpy.ndarray
+            The plant's rows (N x physics.NCOL).
+
+        Returns
+        -------
+        float
+            The objective [J].
+        """
+        return objective_j(out, self.stages.dt, self.current_weight, self.wear_weight_j_per_pct,
+                           self.battery)  # fmt: skip
+
     @property
     def n(self) -> int:
         """Number of stages."""
@@ -354,6 +380,11 @@ class PowerSplitProblem:
                 f"  battery {bat.capacity_ah:.0f} Ah, SoC {self.soc_batt_initial:.2f} in "
                 f"{bat.soc_min:.2f}..{bat.soc_max:.2f}; SC {sc.energy_max_j / 3.6e6 * 1e3:.0f} Wh, "
                 f"SoC {self.soc_sc_initial:.2f} in {sc.soc_min:.2f}..{sc.soc_max:.2f}; terminal "
-                f"{self.terminal_sc}; c_I = {self.current_weight:g} W/A2",
+                f"{self.terminal_sc}; c_I = {self.current_weight:g} W/A2"
+                + (
+                    f"; wear weight {self.wear_weight_j_per_pct:.3g} J/%"
+                    if self.wear_weight_j_per_pct
+                    else ""
+                ),
             ]
         )

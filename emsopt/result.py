@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .physics import COL, objective_j
+from .physics import COL
 
 # architecture.md section 7: the JSON fields of every result, in this order.
 METRIC_FIELDS = (
@@ -196,7 +196,7 @@ class Result:
         c_mean = float((c_rate * dt).sum() / total_t)
         c_std = float(math.sqrt(max(((c_rate - c_mean) ** 2 * dt).sum() / total_t, 0.0)))
         chem = float((t[:, COL["P_chem"]] * dt).sum())
-        objective = objective_j(t, dt, p.current_weight)
+        objective = p.objective_j(t)
         res = t[:, COL["ledger_residual"]]
         # relative to the ledger's largest terms (the demand too: where the stores can serve
         # nothing, a shortfall carries it)

@@ -54,6 +54,11 @@ SCHEMA = {
         "soc_sc_max": (float, "SC SoC window maximum"),
         "terminal_sc": (str, "sustain (E_N >= E_0), full (E_N = E_max) or free"),
         "current_weight": (float, "c_I [W/A^2], weight of c_I I_B^2 in the objective"),
+        "wear_weight_j_per_pct": (
+            float,
+            "w [J per % of battery capacity], weight of the "
+            "battery's wear in the objective (formulations/ageing.md)",
+        ),
     },
 }
 
@@ -212,6 +217,7 @@ class Scenario:
             soc_sc_window=(p.get("soc_sc_min", sc.soc_min), p.get("soc_sc_max", sc.soc_max)),
             terminal_sc=p.get("terminal_sc", "sustain"),
             current_weight=p.get("current_weight", 0.0),
+            wear_weight_j_per_pct=p.get("wear_weight_j_per_pct", 0.0),
             name=self.name,
             route=route,
         )

@@ -80,3 +80,52 @@ def test_a_warmer_cell_wears_faster_and_bad_parameters_are_refused(tmp_path):
     bad.write_text(text.replace('"Cell temperature [K]"', '"Cell temperatur [K]"'))
     with pytest.raises(emsopt.InvalidParameterError, match="unknown key 'Cell temperatur"):
         emsopt.load_parameter_set(str(bad))
+
+
+def test_the_minorant_lies_under_the_wear_rate_and_touches_its_envelope():
+    """ageing.wear_rate_minorant: lines with slopes >= 0 under f(c) = c sigma(c) on the whole
+    range (2 million random C-rates and a fine grid), touching f at 2C, where the convex
+    envelope meets it (formulations/ageing.md section 4)."""
+    from emsopt.ageing import wear_rate_minorant
+
+    m = CycleLifeModel()
+    alpha, beta = wear_rate_minorant(m, 10.0)
+    assert np.all(alpha >= 0) and alpha.size <= 24
+    c = np.concatenate([np.random.default_rng(1).uniform(0, 10, 2_000_000),
+                        np.linspace(0, 10, 100_001), m.c_rates])  # fmt: skip
+    under = np.max(np.outer(alpha, c) + beta[:, None], axis=0)
+    assert np.all(under <= c * m.severity(c))
+    at2 = np.max(alpha * 2.0 + beta)
+    assert 2.0 * m.severity(2.0) - at2 < 1e-4  # tight where the envelope touches f
+
+
+def test_the_objective_adds_the_weighted_wear_and_the_bound_holds_at_every_weight():
+    """J = E_chem + w wear (c_I = 0 here): the objective of every result is its chemical energy
+    plus w times its wear, and the certified bound (with the wear's minorant) lies below every
+    feasible method's objective and random plans, from w = 0 to 100 times the economic weight."""
+    from emsopt.ageing import economic_wear_weight
+    from emsopt.methods.convex import lower_bound
+
+    scenario = emsopt.load_scenario("bus-sort2")
+    battery = scenario.problem().battery
+    w_econ = economic_wear_weight(battery)
+    energy_kwh = float(battery.ocv(0.5)) * battery.capacity_ah / 1000.0
+    assert w_econ == pytest.approx(150.0 * energy_kwh / 20.0 / (0.25 / 3.6e6), rel=1e-12)
+    rng = np.random.default_rng(3)
+    for factor in (0.0, 1.0, 10.0, 100.0):
+        w = factor * w_econ
+        problem = scenario.with_overrides({"wear_weight_j_per_pct": w}).problem()
+        lb = lower_bound(problem)
+        results = [emsopt.solve(problem, m) for m in
+                   ("battery_only", "moving_average", "aecms", "dp", "convex")]  # fmt: skip
+        rated = problem.powertrain.converter.rated_power_w
+        for scale in (0.05, 0.3):
+            plan = emsopt.Plan(rng.uniform(-1, 1, problem.n) * rated * scale)
+            results.append(emsopt.simulate(problem, plan, method=f"random {scale}"))
+        for r in results:
+            m = r.metrics
+            assert m["objective_J"] == pytest.approx(
+                m["battery_chemical_energy_J"] + w * m["battery_wear_pct"], rel=1e-12
+            )
+            if r.feasible:
+                assert lb <= r.objective_J, (factor, r.method, lb, r.objective_J)

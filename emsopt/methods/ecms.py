@@ -26,7 +26,7 @@ from numba import njit
 
 from .._validate import integer
 from ..errors import InvalidParameterError, SolverError
-from ..physics import COL, NCOL, objective_j, plant_step, sc_internal_power, sc_internal_power_de
+from ..physics import COL, NCOL, plant_step, sc_internal_power, sc_internal_power_de
 from . import register
 from .aecms import feasible_interval, minimise_hamiltonian
 from .policies import KernelPolicy
@@ -241,7 +241,7 @@ def _shoot(problem, dynamic, reset, guess, profile, shots, tolerance, search_sho
         status = "infeasible" if short > 0 else ("ok" if e_end >= e_req else "terminal_violated")
         tried.append((s, status))
         if status == "ok" and prof is profile:
-            objective[s] = objective_j(out, st.dt, problem.current_weight)
+            objective[s] = problem.objective_j(out)
         above = e_end - e_req if short <= 0 else np.nan
         if status != "ok" and prof is profile:
             misses_seen.append((s, above))
@@ -367,7 +367,7 @@ def _shoot(problem, dynamic, reset, guess, profile, shots, tolerance, search_sho
                     bad = mid
             if not run(1.0, prof_at(good))[0]:
                 continue
-            j = objective_j(out, st.dt, problem.current_weight)
+            j = problem.objective_j(out)
             if j < best_j:
                 best_j, best_profile, best_factor = j, prof_at(good), 1.0
                 switch = {"stage": int(good), "first": float(first), "then": float(then)}

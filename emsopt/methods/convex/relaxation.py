@@ -182,6 +182,25 @@ class Relaxation:
             cons.append(self.q[rows] >= cp.multiply(a_j, self.p_int[rows]) + b_j / P0)
         if c_i > 0:  # c_I I^2 = c_I (P_chem / Voc)^2 >= c_I (P_chem / Voc_max,k)^2
             obj = obj + cp.sum(cp.multiply(c_i * P0 / voc_k**2 * self.h, cp.square(self.q)))
+        w_wear = problem.wear_weight_j_per_pct
+        if w_wear > 0 and not parametric:
+            # the battery's wear, w sigma(c) |I_B| dt Q_eol / (3600 Q N_nom) with c = |I_B| / Q,
+            # through lines under the convex envelope of c sigma(c) (ageing.wear_rate_minorant,
+            # slopes >= 0) at |I_B| >= |P_chem| / Voc_max,k (formulations/ageing.md section 4)
+            from ...ageing import wear_rate_minorant
+
+            life = bat.cycle_life
+            c_max = max(bat.max_discharge_current_a, bat.max_charge_current_a) / bat.capacity_ah
+            alpha, beta = wear_rate_minorant(life, c_max)
+            k_w = life.end_of_life_loss_pct / (3600.0 * life.cycles_to_end_of_life(
+                life.nominal_c_rate))  # [% / s] per unit of c sigma(c)  # fmt: skip
+            coef = w_wear * k_w / P0  # the wear as a power, in the program's unit
+            self.wear = cp.Variable(n, name="wear_power", nonneg=True)
+            c_of_q = P0 / (voc_k * bat.capacity_ah)  # C-rate per unit of |P_chem| / P0
+            abs_q = cp.abs(self.q)
+            for a_m, b_m in zip(alpha, beta):
+                cons.append(self.wear >= cp.multiply(coef * a_m * c_of_q, abs_q) + coef * b_m)
+            obj = obj + self.h @ self.wear
         self.cp_problem = cp.Problem(cp.Minimize(obj), cons)
 
     def set_data(self, p_d, brake_cap, dt, e0, e_term, kappa):
