@@ -129,3 +129,23 @@ def test_the_objective_adds_the_weighted_wear_and_the_bound_holds_at_every_weigh
             )
             if r.feasible:
                 assert lb <= r.objective_J, (factor, r.method, lb, r.objective_J)
+
+
+def test_dp_trades_energy_for_wear_and_stays_the_best_method():
+    """dp's stage cost carries the weighted wear: at 100 times the economic weight its wear on
+    bus-sort2 is at least 30 % below its wear at w = 0 (the issue's figure), its objective is
+    no worse than any other method's (to its grid's 1e-3), and it stays above the bound."""
+    from emsopt.ageing import economic_wear_weight
+    from emsopt.methods.convex import lower_bound
+
+    scenario = emsopt.load_scenario("bus-sort2")
+    w_big = 100 * economic_wear_weight(scenario.problem().battery)
+    plain = emsopt.solve(scenario.problem(), "dp").metrics["battery_wear_pct"]
+    problem = scenario.with_overrides({"wear_weight_j_per_pct": w_big}).problem()
+    worn = emsopt.solve(problem, "dp")
+    assert worn.metrics["battery_wear_pct"] <= 0.70 * plain
+    lb = lower_bound(problem)
+    assert lb <= worn.objective_J
+    for m in ("battery_only", "moving_average", "aecms", "convex"):
+        other = emsopt.solve(problem, m)
+        assert worn.objective_J <= other.objective_J * (1 + 1e-3), m

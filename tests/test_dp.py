@@ -37,9 +37,13 @@ def lap_problem(flat_battery=False, **kw):
 
 
 # --- exactness ----------------------------------------------------------------------------------
-@pytest.mark.parametrize("terminal", ["sustain", "full", "free"])
-def test_predicted_equals_simulated_with_a_soc_independent_battery(terminal):
-    prob = lap_problem(flat_battery=True, terminal_sc=terminal, soc_sc_initial=0.7)
+@pytest.mark.parametrize("terminal, wear", [("sustain", 0.0), ("full", 0.0), ("free", 0.0),
+                                            ("sustain", 1e11), ("free", 1e12)])  # fmt: skip
+def test_predicted_equals_simulated_with_a_soc_independent_battery(terminal, wear):
+    """The DP's cost is the plant's objective: energy, and the battery's wear times its
+    weight where that is not 0 (wear_cost, the same function as ageing.wear_pct)."""
+    prob = lap_problem(flat_battery=True, terminal_sc=terminal, soc_sc_initial=0.7,
+                       wear_weight_j_per_pct=wear)  # fmt: skip
     r = emsopt.solve(prob, "dp", grid_points=301, coarse_points=0)
     assert r.status == "ok"
     pred, sim = r.metrics["predicted_objective_J"], r.objective_J
@@ -60,6 +64,11 @@ def test_simd_row_equals_the_scalar_reference():
     cost_next = rng.uniform(0.0, 5e5, grid.points)
     valid = rng.uniform(size=grid.points) > 0.1
     p_bp, eta = grid.conv_args
+    from emsopt.ageing import economic_wear_weight
+
+    worn = type(prob)(prob.stages, prob.powertrain, 0.8, 1.0,
+                      wear_weight_j_per_pct=10 * economic_wear_weight(prob.battery))  # fmt: skip
+    wear = dp.wear_args(worn)  # the wear's stage cost in both kernels too
     for k in rng.integers(0, st.n, 60):
         for i in rng.integers(0, grid.points, 8):
             ei = (
@@ -68,7 +77,7 @@ def test_simd_row_equals_the_scalar_reference():
             j0, j1 = dp.sc_band(ei, st.dt[k], grid.e[0], grid.resolution_j, grid.points,
                                 *grid.sc_args)  # fmt: skip
             args = (ei, j0, j1, grid.e, st.dt[k], st.P_D[k], st.brake_cap[k], voc[k], rb[k],
-                    lo[k], hi[k], 0.0, grid.sc_args[0], grid.sc_args[1])  # fmt: skip
+                    lo[k], hi[k], 0.0, wear, grid.sc_args[0], grid.sc_args[1])  # fmt: skip
             ref = dp.best_transition(*args, p_bp, eta, cost_next, valid)
             fast = dp.best_transition_fast(
                 *args, *grid.seg, *grid.row_thresholds(ei), *dp.battery_cuts(st.P_D[k], lo[k], hi[k], st.brake_cap[k], p_bp,

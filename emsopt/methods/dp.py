@@ -83,13 +83,61 @@ def transition_bus_power(ei, ej, dt, c, r_sc, p_bp, eta):
     return sc_bus_request((ei - ej) / dt, ei, c, r_sc, p_bp, eta)
 
 
+def wear_args(problem) -> np.ndarray:
+    """The battery wear's parameters for the kernels' stage cost (formulations/ageing.md), one
+    float64 array: [w K_w, 1 / Q, p, beta, p (ln B(c_nom) + beta c_nom), m, the m fitted
+    C-rates, their m factors B], with w the problem's wear weight [J per %], K_w = Q_eol /
+    (3600 N_nom) [% / s], p = 1 / z and beta = alpha / (R T). None where w = 0: the kernels,
+    compiled for a None argument, then carry no wear code at all (numba prunes the branch, so
+    the energy-only DP keeps its vectorised rows)."""
+    from ..ageing import GAS_CONSTANT
+
+    bat = problem.battery
+    life = bat.cycle_life
+    w = problem.wear_weight_j_per_pct
+    if w == 0:
+        return None
+    k_w = life.end_of_life_loss_pct / (3600.0 * life.cycles_to_end_of_life(life.nominal_c_rate))
+    p = 1.0 / life.exponent
+    beta = life.c_rate_coefficient_j_mol / (GAS_CONSTANT * life.temperature_k)
+    b_nom = float(np.interp(life.nominal_c_rate, life.c_rates, life.pre_exponential))
+    norm = p * (math.log(b_nom) + beta * life.nominal_c_rate)
+    m = len(life.c_rates)
+    return np.array([w * k_w, 1.0 / bat.capacity_ah, p, beta, norm, m, *life.c_rates,
+                     *life.pre_exponential], dtype=float)  # fmt: skip
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
+def wear_cost(ib, dt, wear):
+    """w times the battery's wear [J] in a stage of dt [s] at current ib [A]: w K_w c sigma(c)
+    dt with c = abs(ib) / Q and sigma(c) = exp(p (ln B(c) + beta c) - p (ln B(c_nom) + beta
+    c_nom)), B linear between the fitted C-rates and constant beyond (the same function as
+    ageing.CycleLifeModel.wear_pct; ``wear`` from wear_args)."""
+    c = abs(ib) * wear[1]
+    m = int(wear[5])
+    if c <= wear[6]:
+        b = wear[6 + m]
+    elif c >= wear[5 + m]:
+        b = wear[5 + 2 * m]
+    else:
+        b = wear[5 + 2 * m]
+        for t in range(m - 1):
+            c0, c1 = wear[6 + t], wear[7 + t]
+            if c <= c1:
+                b0, b1 = wear[6 + m + t], wear[7 + m + t]
+                b = b0 + (b1 - b0) * (c - c0) / (c1 - c0)
+                break
+    return wear[0] * c * math.exp(wear[2] * (math.log(b) + wear[3] * c) - wear[4]) * dt
+
+
 @njit(cache=True)
 def best_transition(
-    ei, j0, j1, grid, dt, p_d, brake_cap, voc, rb, pb_lo, pb_hi, c_i, c, r_sc, p_bp, eta,
+    ei, j0, j1, grid, dt, p_d, brake_cap, voc, rb, pb_lo, pb_hi, c_i, wear, c, r_sc, p_bp, eta,
     cost_next, valid_next,
 ):  # fmt: skip
     """Best next grid index from energy ei over j0..j1: (cost, j, transitions evaluated);
-    j = -1 when no transition is feasible. Stage cost = (Voc I_B + c_I I_B^2) dt."""
+    j = -1 when no transition is feasible. Stage cost = (Voc I_B + c_I I_B^2) dt plus w times
+    the battery's wear (wear_cost, unless ``wear`` is None)."""
     inv_dt = 1.0 / dt
     best = 0.0
     best_j = -1
@@ -109,6 +157,8 @@ def best_transition(
             pb = pb_lo
         ib = _source_current(pb, voc, rb)
         cost = (voc * ib + c_i * ib * ib) * dt + cost_next[j]
+        if wear is not None:  # a compile-time branch: None compiles without the term
+            cost += wear_cost(ib, dt, wear)
         if best_j < 0 or cost < best:
             best = cost
             best_j = j
@@ -116,18 +166,22 @@ def best_transition(
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
-def _battery_cost(pb, pb_lo, pb_hi, brake_cap, voc, voc2, four_r, inv_2r, c_i, dt):
-    """Stage cost (Voc I_B + c_I I_B^2) dt at battery power pb, the brakes taking what the
-    battery cannot (+inf where the battery cannot supply pb or the brakes cannot take it)."""
+def _battery_cost(pb, pb_lo, pb_hi, brake_cap, voc, voc2, four_r, inv_2r, c_i, wear, dt):
+    """Stage cost (Voc I_B + c_I I_B^2) dt (plus w times the wear unless ``wear`` is None) at
+    battery power pb, the brakes taking what the battery cannot (+inf where the battery
+    cannot supply pb or the brakes cannot take it)."""
     pb_eff = max(pb, pb_lo)
     ib = (voc - math.sqrt(max(voc2 - four_r * pb_eff, 0.0))) * inv_2r
     bad = (pb > pb_hi) | (pb_lo - pb > brake_cap)
-    return np.inf if bad else (voc * ib + c_i * ib * ib) * dt
+    cost = (voc * ib + c_i * ib * ib) * dt
+    if wear is not None:  # a compile-time branch: None compiles without the term
+        cost += wear_cost(ib, dt, wear)
+    return np.inf if bad else cost
 
 
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
 def best_transition_fast(
-    ei, j0, j1, grid, dt, p_d, brake_cap, voc, rb, pb_lo, pb_hi, c_i, c, r_sc,
+    ei, j0, j1, grid, dt, p_d, brake_cap, voc, rb, pb_lo, pb_hi, c_i, wear, c, r_sc,
     seg_s, seg_b, seg_inv_b, seg_inv_2s, seg_t_dis, seg_t_chg, pt_dis, pt_chg, psc_need,
     psc_allow, cost_next_inf, work,
 ):  # fmt: skip
@@ -180,7 +234,7 @@ def best_transition_fast(
             psc = p - k_r * p * p
             pcv = psc * b_m / (1.0 - s_m * psc)
             work[j] = _battery_cost(p_d - pcv, pb_lo, pb_hi, brake_cap, voc, voc2, four_r,
-                                    inv_2r, c_i, dt) + cost_next_inf[j]  # fmt: skip
+                                    inv_2r, c_i, wear, dt) + cost_next_inf[j]  # fmt: skip
         hi = lo - 1
     # --- charge side (P_sc < 0), |P_sc| rises with j --------------------------------------
     lo = max(j0, jz + 1)
@@ -203,7 +257,7 @@ def best_transition_fast(
             else:
                 pcv = -(math.sqrt(b_m * b_m + 4.0 * s_m * a) - b_m) * i2s_m
             work[j] = _battery_cost(p_d - pcv, pb_lo, pb_hi, brake_cap, voc, voc2, four_r,
-                                    inv_2r, c_i, dt) + cost_next_inf[j]  # fmt: skip
+                                    inv_2r, c_i, wear, dt) + cost_next_inf[j]  # fmt: skip
         lo = hi + 1
     best, best_j = row_argmin(work, j0, j1)
     return best, best_j, j1 - j0 + 1
@@ -270,7 +324,7 @@ def battery_cuts(p_d, pb_lo, pb_hi, brake_cap, p_bp, eta):
 @njit(cache=True, parallel=True)
 def backward_pass(
     k_first, k_last, grid, reach_lo, reach_hi, dt, p_d, brake_cap, voc, rb, pb_lo, pb_hi, c_i,
-    c, r_sc, e_min, e_max, i_max, psc_lo, psc_hi, p_bp, eta, seg, pt_dis, pt_chg, cap_lo,
+    wear, c, r_sc, e_min, e_max, i_max, psc_lo, psc_hi, p_bp, eta, seg, pt_dis, pt_chg, cap_lo,
     cap_hi, cost, valid, policy, cost_map, k_off,
 ):  # fmt: skip
     """Stages k_last .. k_first (backward) for every grid state within the forward-reachable
@@ -302,7 +356,7 @@ def backward_pass(
                                     cap_hi[i])  # fmt: skip
             best, bj, n_eval = best_transition_fast(
                 grid[i], max(j0, v_lo), min(j1, v_hi), grid, dt[k], p_d[k], brake_cap[k],
-                voc[k], rb[k], pb_lo[k], pb_hi[k], c_i, c, r_sc, seg[0], seg[1], seg[2],
+                voc[k], rb[k], pb_lo[k], pb_hi[k], c_i, wear, c, r_sc, seg[0], seg[1], seg[2],
                 seg[3], seg[4], seg[5], pt_dis[i], pt_chg[i], need, allow, nxt, work,
             )  # fmt: skip
             count += n_eval
@@ -482,6 +536,7 @@ def solve_on_grid(problem, grid: SCGrid, battery, *, k0=0, e0=None, k_end=None,
     n = st.n if k_end is None else k_end
     e0 = problem.e_sc_initial if e0 is None else e0
     voc, rb, pb_lo, pb_hi = battery
+    wear = wear_args(problem)
     g = grid.points
     c, r_sc = grid.sc_args[0], grid.sc_args[1]
     p_bp, eta = grid.conv_args
@@ -504,7 +559,7 @@ def solve_on_grid(problem, grid: SCGrid, battery, *, k0=0, e0=None, k_end=None,
             first = max(k0 + 1, last - chunk + 1)
             evaluated += backward_pass(
                 first, last, grid.e, reach_lo, reach_hi, st.dt, st.P_D, st.brake_cap, voc, rb,
-                pb_lo, pb_hi, problem.current_weight, *grid.sc_args, p_bp, eta, grid.seg,
+                pb_lo, pb_hi, problem.current_weight, wear, *grid.sc_args, p_bp, eta, grid.seg,
                 *grid.thresholds, *grid.caps, cost, valid, policy, cost_map, k0,
             )  # fmt: skip
             if not valid[reach_lo[first] : reach_hi[first] + 1].any():
@@ -515,7 +570,7 @@ def solve_on_grid(problem, grid: SCGrid, battery, *, k0=0, e0=None, k_end=None,
         j0, j1 = sc_band(e0, st.dt[k0], grid.e[0], grid.resolution_j, g, *grid.sc_args)
         best, bj, n_eval = best_transition_fast(
             e0, j0, j1, grid.e, st.dt[k0], st.P_D[k0], st.brake_cap[k0], voc[k0], rb[k0],
-            pb_lo[k0], pb_hi[k0], problem.current_weight, c, r_sc, *grid.seg,
+            pb_lo[k0], pb_hi[k0], problem.current_weight, wear, c, r_sc, *grid.seg,
             *grid.row_thresholds(e0),
             *battery_cuts(st.P_D[k0], pb_lo[k0], pb_hi[k0], st.brake_cap[k0], p_bp, eta),
             np.where(valid, cost, np.inf), np.empty(g),

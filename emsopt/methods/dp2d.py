@@ -21,12 +21,12 @@ from ..errors import InfeasibleProblemError
 from ..physics import _source_current, battery_power_limits, sc_bus_request
 from ..policy import Policy
 from ..progress import Progress
-from .dp import BATTERY_MARGIN, sc_band
+from .dp import BATTERY_MARGIN, sc_band, wear_args, wear_cost
 
 
 @njit(cache=True)
 def row_2d(
-    soc, ei, j0, j1, grid, soc_lo, d_soc, dt, p_d, brake_cap, c_i,
+    soc, ei, j0, j1, grid, soc_lo, d_soc, dt, p_d, brake_cap, c_i, wear,
     soc_bp, voc_tab, r_tab, q_as, i_dis, i_chg, soc_min, soc_max,
     c, r_sc, p_bp, eta, cost_next, valid_next,
 ):  # fmt: skip
@@ -64,6 +64,8 @@ def row_2d(
         else:  # one neighbour has no feasible path: the other's value
             ctg = cost_next[s, j] if a else cost_next[s + 1, j]
         cost = (voc * ib + c_i * ib * ib) * dt + ctg
+        if wear is not None:  # a compile-time branch: None compiles without the term
+            cost += wear_cost(ib, dt, wear)
         if best_j < 0 or cost < best:
             best = cost
             best_j = j
@@ -72,7 +74,7 @@ def row_2d(
 
 @njit(cache=True)
 def backward_2d(
-    k, grid, socs, dt, p_d, brake_cap, c_i, soc_bp, voc_tab, r_tab, q_as, i_dis, i_chg,
+    k, grid, socs, dt, p_d, brake_cap, c_i, wear, soc_bp, voc_tab, r_tab, q_as, i_dis, i_chg,
     soc_min, soc_max, c, r_sc, e_min, e_max, i_max, psc_lo, psc_hi, p_bp, eta,
     cost_next, valid_next, cost, valid,
 ):  # fmt: skip
@@ -87,7 +89,7 @@ def backward_2d(
                              psc_lo, psc_hi)  # fmt: skip
             best, bj, n_eval = row_2d(
                 socs[s], grid[i], j0, j1, grid, socs[0], d_soc, dt[k], p_d[k], brake_cap[k],
-                c_i, soc_bp, voc_tab, r_tab, q_as, i_dis, i_chg, soc_min, soc_max, c, r_sc,
+                c_i, wear, soc_bp, voc_tab, r_tab, q_as, i_dis, i_chg, soc_min, soc_max, c, r_sc,
                 p_bp, eta, cost_next, valid_next,
             )  # fmt: skip
             evaluated += n_eval
@@ -131,7 +133,8 @@ class DP2DPolicy(Policy):
         j0, j1 = sc_band(e, st.dt[k], grid.e[0], grid.resolution_j, grid.points, *grid.sc_args)
         best, bj, _ = row_2d(
             state.soc_batt, e, j0, j1, grid.e, self.socs[0], self.socs[1] - self.socs[0],
-            st.dt[k], st.P_D[k], st.brake_cap[k], problem.current_weight, *bat.kernel_args(),
+            st.dt[k], st.P_D[k], st.brake_cap[k], problem.current_weight, wear_args(problem),
+            *bat.kernel_args(),
             bat.soc_min, bat.soc_max, grid.sc_args[0], grid.sc_args[1], *grid.conv_args,
             self.costs[k + 1], self.valids[k + 1],
         )  # fmt: skip
@@ -157,10 +160,11 @@ def build(problem, grid, soc_points: int, *, progress=False) -> DP2DPolicy:
     valids = np.zeros((n + 1, soc_points, g), dtype=np.bool_)
     valids[n] = grid.terminal_valid(problem)[None, :]
     bar = Progress(n, "dp 2d", bool(progress))
+    wear = wear_args(problem)
     evaluated = 0
     for k in range(n - 1, -1, -1):
         evaluated += backward_2d(
-            k, grid.e, socs, st.dt, st.P_D, st.brake_cap, problem.current_weight,
+            k, grid.e, socs, st.dt, st.P_D, st.brake_cap, problem.current_weight, wear,
             *bat.kernel_args(), bat.soc_min, bat.soc_max, *grid.sc_args, *grid.conv_args,
             costs[k + 1], valids[k + 1], costs[k], valids[k],
         )  # fmt: skip
@@ -179,7 +183,7 @@ def build(problem, grid, soc_points: int, *, progress=False) -> DP2DPolicy:
     j0, j1 = sc_band(e0, st.dt[0], grid.e[0], grid.resolution_j, g, *grid.sc_args)
     best, bj, _ = row_2d(
         problem.soc_batt_initial, e0, j0, j1, grid.e, socs[0], socs[1] - socs[0], st.dt[0],
-        st.P_D[0], st.brake_cap[0], problem.current_weight, *bat.kernel_args(), bat.soc_min,
+        st.P_D[0], st.brake_cap[0], problem.current_weight, wear, *bat.kernel_args(), bat.soc_min,
         bat.soc_max, grid.sc_args[0], grid.sc_args[1], *grid.conv_args, costs[1], valids[1],
     )  # fmt: skip
     if bj < 0:

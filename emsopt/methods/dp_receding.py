@@ -27,6 +27,7 @@ from .dp import (
     sc_band,
     solve_on_grid,
     transition_bus_power,
+    wear_args,
 )
 
 
@@ -102,7 +103,7 @@ class RecedingDPPolicy(Policy):
                          *grid.sc_args)  # fmt: skip
         best, bj, n_eval = best_transition_fast(
             state.e_sc, j0, j1, grid.e, st.dt[k], st.P_D[k], st.brake_cap[k], voc[k], rb[k],
-            pb_lo[k], pb_hi[k], problem.current_weight, c, r_sc, *grid.seg,
+            pb_lo[k], pb_hi[k], problem.current_weight, wear_args(problem), c, r_sc, *grid.seg,
             *grid.row_thresholds(state.e_sc),
             *battery_cuts(st.P_D[k], pb_lo[k], pb_hi[k], st.brake_cap[k], p_bp, eta),
             np.where(np.isnan(row), np.inf, row), np.empty(grid.points),
