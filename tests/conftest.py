@@ -1,5 +1,11 @@
 import os
 
+# Several pytest-xdist workers on few cores: one numba thread each. numba's default threading
+# layer (workqueue) spins its threads, and two workers of two threads on two cores made a
+# 4-second dp test take 87 s. Set before numba is imported (by emsopt, below).
+if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
 import numpy as np
 import pytest
 from hypothesis import settings
