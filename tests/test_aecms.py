@@ -30,7 +30,7 @@ def test_the_minimiser_of_h_agrees_with_a_dense_search(k, soc, soc_sc, lam):
     a, b, voc, rb, pb_lo = feasible_interval(st.P_D[k], st.brake_cap[k], soc, e, st.dt[k], plant)
     c, r_sc = plant.capacitance_f, plant.esr_ohm
     p_bp, eta = plant.converter_power_w, plant.converter_efficiency
-    args = (lam, st.P_D[k], st.brake_cap[k], e, voc, rb, pb_lo, 0.0, c, r_sc, p_bp, eta)
+    args = (lam, st.P_D[k], st.brake_cap[k], e, voc, rb, pb_lo, 0.0, None, c, r_sc, p_bp, eta)
     u = minimise_hamiltonian(a, b, *args)
     assert a <= u <= b
     dense = np.linspace(a, b, 20001)

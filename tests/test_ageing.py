@@ -149,3 +149,20 @@ def test_dp_trades_energy_for_wear_and_stays_the_best_method():
     for m in ("battery_only", "moving_average", "aecms", "convex"):
         other = emsopt.solve(problem, m)
         assert worn.objective_J <= other.objective_J * (1 + 1e-3), m
+
+
+@pytest.mark.parametrize("method", ["ecms", "aecms"])
+def test_the_hamiltonian_rules_trade_energy_for_wear(method):
+    """ecms and aecms minimise H = P_chem + c_I I^2 + s P_sc_int + w x the wear rate at every
+    stage: at 10 times the economic weight they wear the battery less than at w = 0 and do
+    better by the weighted objective than their energy-only runs would."""
+    from emsopt.ageing import economic_wear_weight
+
+    scenario = emsopt.load_scenario("bus-sort2")
+    w = 10 * economic_wear_weight(scenario.problem().battery)
+    plain = emsopt.solve(scenario.problem(), method).metrics
+    worn = emsopt.solve(scenario.with_overrides({"wear_weight_j_per_pct": w}).problem(), method)
+    assert worn.status == "ok"
+    assert worn.metrics["battery_wear_pct"] < 0.9 * plain["battery_wear_pct"]
+    plain_at_w = plain["battery_chemical_energy_J"] + w * plain["battery_wear_pct"]
+    assert worn.objective_J < plain_at_w

@@ -113,9 +113,9 @@ def test_compiled_hamiltonian_and_costate_derivative_match_casadi(bus, soc, frac
     e = frac * bus.supercapacitor.energy_max_j
     cap = 0.5 * max(-p_d, 0.0)
     a, b, voc, rb, pb_lo = feasible_interval(p_d, cap, soc, e, dt, plant)
-    u = minimise_hamiltonian(a, b, s, p_d, cap, e, voc, rb, pb_lo, 0.0, c, r_sc, p_bp, eta)
+    u = minimise_hamiltonian(a, b, s, p_d, cap, e, voc, rb, pb_lo, 0.0, None, c, r_sc, p_bp, eta)
     h, dh_du, dh_de = (float(x) for x in fn(u, e, soc, s, p_d, pb_lo))
-    ref = hamiltonian(u, s, p_d, cap, e, voc, rb, pb_lo, 0.0, c, r_sc, p_bp, eta)
+    ref = hamiltonian(u, s, p_d, cap, e, voc, rb, pb_lo, 0.0, None, c, r_sc, p_bp, eta)
     assert h == pytest.approx(ref, rel=1e-12, abs=1e-6)
     assert dh_de == pytest.approx(s * sc_internal_power_de(u, e, c, r_sc, p_bp, eta), rel=1e-9)
     # first-order optimality of the minimiser where H is smooth around it
@@ -162,7 +162,7 @@ def test_the_tracking_costate_prices_sc_energy_by_its_deviation_from_the_referen
     def u(e_ref_at_k, gain):
         e_ref = np.full(st.n, e_ref_at_k)
         return _decide(k, lap.soc_batt_initial, e, st.P_D, st.brake_cap, st.dt,
-                       np.array([1.05, 1.05]), False, False, lap.current_weight, plant, ones,
+                       np.array([1.05, 1.05]), False, False, lap.current_weight, None, plant, ones,
                        e_ref, gain)  # fmt: skip
 
     plain = u(0.0, 0.0)

@@ -24,6 +24,7 @@ import numpy as np
 from numba import njit
 
 from .._validate import integer, positive
+from ..ageing import wear_args, wear_cost
 from ..errors import InvalidParameterError
 from ..physics import (
     _source_current,
@@ -42,12 +43,15 @@ GOLDEN_STEPS = 28  # the refined bracket (two grid steps) shrinks 0.618^28 = 1.4
 
 
 @njit(cache=True)
-def hamiltonian(u, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta):
+def hamiltonian(u, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, wear, c, r_sc, p_bp, eta):
     """H(u) [W] of the stage at converter request u [W] (u inside the feasible interval) with
     equivalence factor lam (> 0: the SC's energy costs lam times its amount)."""
     p_b = max(p_d - u, pb_lo)  # the brakes take what the battery cannot
     ib = _source_current(p_b, voc, rb)
-    return voc * ib + c_i * ib * ib + lam * sc_internal_power(u, e, c, r_sc, p_bp, eta)
+    h = voc * ib + c_i * ib * ib + lam * sc_internal_power(u, e, c, r_sc, p_bp, eta)
+    if wear is not None:  # w times the wear rate [W] (ageing.wear_cost over one second)
+        h += wear_cost(ib, 1.0, wear)
+    return h
 
 
 def hamiltonian_function(problem):
@@ -94,13 +98,14 @@ def feasible_interval(p_d, brake_cap, soc, e, dt, plant):
 
 
 @njit(cache=True)
-def minimise_hamiltonian(a, b, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta):
+def minimise_hamiltonian(a, b, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, wear, c, r_sc, p_bp,
+                         eta):  # fmt: skip
     """argmin of H on [a, b]: the best of a grid (with the converter's breakpoints and u = 0,
     where H has kinks), then golden-section refinement between its neighbours."""
     if b <= a:
         return a
     best_u = a
-    best_h = hamiltonian(a, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
+    best_h = hamiltonian(a, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, wear, c, r_sc, p_bp, eta)
     # the grid, then the kinks (the converter's breakpoints on both sides and u = 0): only
     # the best point matters, so no list is built or sorted
     for i in range(GRID + 2 * p_bp.size + 1):
@@ -113,7 +118,7 @@ def minimise_hamiltonian(a, b, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r
                 continue
         else:
             u = min(max(0.0, a), b)
-        h = hamiltonian(u, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
+        h = hamiltonian(u, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, wear, c, r_sc, p_bp, eta)
         if h < best_h:
             best_h = h
             best_u = u
@@ -123,17 +128,21 @@ def minimise_hamiltonian(a, b, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r
     hi = min(b, best_u + step)
     x1 = hi - GOLDEN * (hi - lo)
     x2 = lo + GOLDEN * (hi - lo)
-    h1 = hamiltonian(x1, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
-    h2 = hamiltonian(x2, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
+    h1 = hamiltonian(x1, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, wear, c, r_sc, p_bp, eta)
+    h2 = hamiltonian(x2, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, wear, c, r_sc, p_bp, eta)
     for _ in range(GOLDEN_STEPS):
         if h1 <= h2:
             hi, x2, h2 = x2, x1, h1
             x1 = hi - GOLDEN * (hi - lo)
-            h1 = hamiltonian(x1, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
+            h1 = hamiltonian(
+                x1, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, wear, c, r_sc, p_bp, eta
+            )
         else:
             lo, x1, h1 = x1, x2, h2
             x2 = lo + GOLDEN * (hi - lo)
-            h2 = hamiltonian(x2, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
+            h2 = hamiltonian(
+                x2, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, wear, c, r_sc, p_bp, eta
+            )
     u = min(max(x1 if h1 <= h2 else x2, a), b)  # rounding may step an ulp outside
     if min(h1, h2) < best_h:
         return u
@@ -142,7 +151,7 @@ def minimise_hamiltonian(a, b, lam, p_d, brake_cap, e, voc, rb, pb_lo, c_i, c, r
 
 @njit(cache=True)
 def _decide(k, soc, e, p_d, cap, dt, e_target, e_span, lam0, kp, ki, acc, trip_start, e_term,
-            t_rem, c_i, plant):  # fmt: skip
+            t_rem, c_i, wear, plant):  # fmt: skip
     c, r_sc = plant.capacitance_f, plant.esr_ohm
     p_bp, eta = plant.converter_power_w, plant.converter_efficiency
     err = (e_target - e) / e_span
@@ -151,8 +160,8 @@ def _decide(k, soc, e, p_d, cap, dt, e_target, e_span, lam0, kp, ki, acc, trip_s
     a, b, voc, rb, pb_lo = feasible_interval(p_d[k], cap[k], soc, e, dt[k], plant)
     if k >= trip_start:  # the SC's rate at most what meets the terminal energy at the end
         b = max(a, min(b, sc_bus_request((e - e_term) / t_rem[k], e, c, r_sc, p_bp, eta)))
-    return minimise_hamiltonian(a, b, lam, p_d[k], cap[k], e, voc, rb, pb_lo, c_i, c, r_sc,
-                                p_bp, eta)  # fmt: skip
+    return minimise_hamiltonian(a, b, lam, p_d[k], cap[k], e, voc, rb, pb_lo, c_i, wear, c,
+                                r_sc, p_bp, eta)  # fmt: skip
 
 
 class AECMSPolicy(KernelPolicy):
@@ -173,7 +182,7 @@ class AECMSPolicy(KernelPolicy):
         self._args = (
             st.P_D, st.brake_cap, st.dt, self.e_target, sc.energy_upper_j - sc.energy_min_j,
             self.lambda0, self.kp, self.ki, self._acc, trip_start, e_term, t_rem,
-            problem.current_weight, problem.plant,
+            problem.current_weight, wear_args(problem), problem.plant,
         )  # fmt: skip
         self.info = {"lambda0": self.lambda0, "kp": self.kp, "ki": self.ki}
         self.warm_up(problem)

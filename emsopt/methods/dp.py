@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit, prange
 
 from .._validate import integer
+from ..ageing import wear_args, wear_cost
 from ..errors import InfeasibleProblemError, InvalidParameterError
 from ..physics import (
     COL,
@@ -81,53 +82,6 @@ def transition_bus_power(ei, ej, dt, c, r_sc, p_bp, eta):
     """Bus-side converter power [W] of the transition ei -> ej [J] in a stage of dt [s]: the
     plant's inverse of its SC internal power (physics.sc_bus_request)."""
     return sc_bus_request((ei - ej) / dt, ei, c, r_sc, p_bp, eta)
-
-
-def wear_args(problem) -> np.ndarray:
-    """The battery wear's parameters for the kernels' stage cost (formulations/ageing.md), one
-    float64 array: [w K_w, 1 / Q, p, beta, p (ln B(c_nom) + beta c_nom), m, the m fitted
-    C-rates, their m factors B], with w the problem's wear weight [J per %], K_w = Q_eol /
-    (3600 N_nom) [% / s], p = 1 / z and beta = alpha / (R T). None where w = 0: the kernels,
-    compiled for a None argument, then carry no wear code at all (numba prunes the branch, so
-    the energy-only DP keeps its vectorised rows)."""
-    from ..ageing import GAS_CONSTANT
-
-    bat = problem.battery
-    life = bat.cycle_life
-    w = problem.wear_weight_j_per_pct
-    if w == 0:
-        return None
-    k_w = life.end_of_life_loss_pct / (3600.0 * life.cycles_to_end_of_life(life.nominal_c_rate))
-    p = 1.0 / life.exponent
-    beta = life.c_rate_coefficient_j_mol / (GAS_CONSTANT * life.temperature_k)
-    b_nom = float(np.interp(life.nominal_c_rate, life.c_rates, life.pre_exponential))
-    norm = p * (math.log(b_nom) + beta * life.nominal_c_rate)
-    m = len(life.c_rates)
-    return np.array([w * k_w, 1.0 / bat.capacity_ah, p, beta, norm, m, *life.c_rates,
-                     *life.pre_exponential], dtype=float)  # fmt: skip
-
-
-@njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
-def wear_cost(ib, dt, wear):
-    """w times the battery's wear [J] in a stage of dt [s] at current ib [A]: w K_w c sigma(c)
-    dt with c = abs(ib) / Q and sigma(c) = exp(p (ln B(c) + beta c) - p (ln B(c_nom) + beta
-    c_nom)), B linear between the fitted C-rates and constant beyond (the same function as
-    ageing.CycleLifeModel.wear_pct; ``wear`` from wear_args)."""
-    c = abs(ib) * wear[1]
-    m = int(wear[5])
-    if c <= wear[6]:
-        b = wear[6 + m]
-    elif c >= wear[5 + m]:
-        b = wear[5 + 2 * m]
-    else:
-        b = wear[5 + 2 * m]
-        for t in range(m - 1):
-            c0, c1 = wear[6 + t], wear[7 + t]
-            if c <= c1:
-                b0, b1 = wear[6 + m + t], wear[7 + m + t]
-                b = b0 + (b1 - b0) * (c - c0) / (c1 - c0)
-                break
-    return wear[0] * c * math.exp(wear[2] * (math.log(b) + wear[3] * c) - wear[4]) * dt
 
 
 @njit(cache=True)

@@ -17,11 +17,12 @@ import math
 import numpy as np
 from numba import njit
 
+from ..ageing import wear_args, wear_cost
 from ..errors import InfeasibleProblemError
 from ..physics import _source_current, battery_power_limits, sc_bus_request
 from ..policy import Policy
 from ..progress import Progress
-from .dp import BATTERY_MARGIN, sc_band, wear_args, wear_cost
+from .dp import BATTERY_MARGIN, sc_band
 
 
 @njit(cache=True)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validate import integer
+from ..ageing import wear_args
 from ..errors import InfeasibleProblemError, InvalidParameterError
 from ..policy import Policy
 from ..progress import Progress, resolve
@@ -27,7 +28,6 @@ from .dp import (
     sc_band,
     solve_on_grid,
     transition_bus_power,
-    wear_args,
 )
 
 

@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit
 
 from .._validate import integer
+from ..ageing import wear_args
 from ..errors import InvalidParameterError, SolverError
 from ..physics import COL, NCOL, plant_step, sc_internal_power, sc_internal_power_de
 from . import register
@@ -38,7 +39,8 @@ ARCS = ("reset", "none")
 
 
 @njit(cache=True)
-def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profile, e_ref, gain):
+def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, wear, plant, profile, e_ref,
+            gain):  # fmt: skip
     c, r_sc = plant.capacitance_f, plant.esr_ohm
     e_min, e_max = plant.energy_min_j, plant.energy_upper_j
     p_bp, eta = plant.converter_power_w, plant.converter_efficiency
@@ -46,7 +48,8 @@ def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profil
     s = s_state[0] * profile[k]  # the stage's factor: the costate times the profile's shape
     if gain != 0.0:  # costate 'tracking': dearer SC energy below the reference, cheaper above
         s *= math.exp(-gain * (e - e_ref[k]) / (e_max - e_min))
-    u = minimise_hamiltonian(a, b, s, p_d[k], cap[k], e, voc, rb, pb_lo, c_i, c, r_sc, p_bp, eta)
+    u = minimise_hamiltonian(a, b, s, p_d[k], cap[k], e, voc, rb, pb_lo, c_i, wear, c, r_sc, p_bp,
+                             eta)  # fmt: skip
     if dynamic:  # PMP's costate equation, ds/dt = s dP_int/dE at the chosen request
         s_state[0] *= 1.0 + dt[k] * sc_internal_power_de(u, e, c, r_sc, p_bp, eta)
         if reset:  # a state-constraint arc: the SC reaches its window, the costate restarts
@@ -58,7 +61,7 @@ def _decide(k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profil
 
 
 @njit(cache=True)
-def shot(s0, dynamic, reset, soc0, e0, p_d, cap, dt, c_i, plant, profile, e_ref, gain, out):
+def shot(s0, dynamic, reset, soc0, e0, p_d, cap, dt, c_i, wear, plant, profile, e_ref, gain, out):
     """One closed-loop run of the stage rule in the plant (physics.plant_step), compiled, with
     the factor s0 x profile[k] at stage k (profile all ones: a constant factor): returns
     (final SC energy [J], total shortfall [W]); ``out`` receives the plant's rows."""
@@ -67,7 +70,7 @@ def shot(s0, dynamic, reset, soc0, e0, p_d, cap, dt, c_i, plant, profile, e_ref,
     short = 0.0
     for k in range(p_d.size):
         u = _decide(
-            k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, plant, profile, e_ref, gain
+            k, soc, e, p_d, cap, dt, s_state, dynamic, reset, c_i, wear, plant, profile, e_ref, gain
         )
         soc, e = plant_step(soc, e, u, 0.0, p_d[k], cap[k], dt[k], plant, out, k)
         short += out[k, SHORTFALL]
@@ -96,7 +99,8 @@ class ECMSPolicy(KernelPolicy):
             )
         e_ref, gain = _track_args(self.track, st.n)
         self._args = (st.P_D, st.brake_cap, st.dt, self._s, self.dynamic, self.reset_on_arcs,
-                      problem.current_weight, problem.plant, profile, e_ref, gain)  # fmt: skip
+                      problem.current_weight, wear_args(problem), problem.plant, profile, e_ref,
+                      gain)  # fmt: skip
         self.warm_up(problem)
         self._s[0] = self.s0  # the warm-up call must not move the costate
 
@@ -225,6 +229,7 @@ def _shoot(problem, dynamic, reset, guess, profile, shots, tolerance, search_sho
     out = np.empty((st.n, NCOL))
     tol = 1e-6 * problem.supercapacitor.energy_max_j
     e_ref, gain = _track_args(track, st.n)
+    wear = wear_args(problem)
 
     e_req = problem.e_sc_terminal_min - tol
     misses_seen = []  # (factor, final energy above the requirement [J]) of the missing runs
@@ -236,7 +241,7 @@ def _shoot(problem, dynamic, reset, guess, profile, shots, tolerance, search_sho
         or NaN when the battery could not cover the demand, status); the objective of a
         meeting run with the route's profile is kept in ``objective``."""
         e_end, short = shot(s, dynamic, reset, problem.soc_batt_initial, problem.e_sc_initial,
-                            st.P_D, st.brake_cap, st.dt, problem.current_weight, plant,
+                            st.P_D, st.brake_cap, st.dt, problem.current_weight, wear, plant,
                             prof, e_ref, gain, out)  # fmt: skip
         status = "infeasible" if short > 0 else ("ok" if e_end >= e_req else "terminal_violated")
         tried.append((s, status))
