@@ -190,11 +190,22 @@ class CycleLifeModel:
         numpy.ndarray
             Wear per stage [% of the nominal capacity].
         """
-        i = np.abs(np.asarray(current_a, dtype=float))
-        c = i / capacity_ah
-        n_nom = self.cycles_to_end_of_life(self.nominal_c_rate)
-        throughput = i * np.asarray(dt_s, dtype=float) / 3600.0  # [A h]
-        return self.end_of_life_loss_pct * self.severity(c) * throughput / (capacity_ah * n_nom)
+        c = np.abs(np.asarray(current_a, dtype=float)) / capacity_ah
+        return self.wear_rate_coefficient() * c * self.severity(c) * np.asarray(dt_s, dtype=float)
+
+    def wear_rate_coefficient(self) -> float:
+        """K_w = Q_eol / (3600 N_nom) [% per s]: the wear rate is K_w c sigma(c) at C-rate c
+        (the one place of this normalisation: wear_pct, the kernels' wear_args and the
+        relaxation's minorant take it from here).
+
+        Returns
+        -------
+        float
+            K_w [% / s per unit of c sigma(c)].
+        """
+        return self.end_of_life_loss_pct / (
+            3600.0 * self.cycles_to_end_of_life(self.nominal_c_rate)
+        )
 
 
 def economic_wear_weight(battery, pack_price_eur_per_kwh: float = PACK_PRICE_EUR_PER_KWH,
@@ -324,7 +335,7 @@ def wear_args(problem) -> np.ndarray:
     w = problem.wear_weight_j_per_pct
     if w == 0:
         return None
-    k_w = life.end_of_life_loss_pct / (3600.0 * life.cycles_to_end_of_life(life.nominal_c_rate))
+    k_w = life.wear_rate_coefficient()
     p = 1.0 / life.exponent
     beta = life.c_rate_coefficient_j_mol / (GAS_CONSTANT * life.temperature_k)
     b_nom = float(np.interp(life.nominal_c_rate, life.c_rates, life.pre_exponential))

@@ -192,8 +192,7 @@ class Relaxation:
             life = bat.cycle_life
             c_max = max(bat.max_discharge_current_a, bat.max_charge_current_a) / bat.capacity_ah
             alpha, beta = wear_rate_minorant(life, c_max)
-            k_w = life.end_of_life_loss_pct / (3600.0 * life.cycles_to_end_of_life(
-                life.nominal_c_rate))  # [% / s] per unit of c sigma(c)  # fmt: skip
+            k_w = life.wear_rate_coefficient()  # [% / s] per unit of c sigma(c)
             coef = w_wear * k_w / P0  # the wear as a power, in the program's unit
             self.wear = cp.Variable(n, name="wear_power", nonneg=True)
             c_of_q = P0 / (voc_k * bat.capacity_ah)  # C-rate per unit of |P_chem| / P0
