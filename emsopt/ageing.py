@@ -245,6 +245,37 @@ def economic_wear_weight(battery, pack_price_eur_per_kwh: float = PACK_PRICE_EUR
     return eur_per_pct / (energy_price_eur_per_kwh / 3.6e6)
 
 
+def wear_price_factor(problem) -> float:
+    """1 + w K_w alpha / (Voc(0.5) Q): what a watt of battery chemical power costs in the
+    weighted objective at the nominal C-rate, energy and wear together [W per W], with alpha
+    the slope of the wear rate's convex envelope there (wear_rate_minorant: the relaxation's
+    marginal). The relaxation's multiplier of the SC energy balance grows with the weight as
+    this factor does (bus-sort2 at 1 / 3 / 10 / 100 times the economic weight: 1.073 / 1.189
+    / 1.594 / 6.81 against 1.060 / 1.18 / 1.60 / 7.0), so aecms's equivalence factor, SC energy
+    priced in battery cost, scales by it. 1 where the wear weight is 0.
+
+    Parameters
+    ----------
+    problem : PowerSplitProblem
+        The problem (its battery, cycle-life model and wear weight).
+
+    Returns
+    -------
+    float
+        The factor (>= 1).
+    """
+    w = problem.wear_weight_j_per_pct
+    if w == 0:
+        return 1.0
+    bat = problem.battery
+    life = bat.cycle_life
+    c_max = max(bat.max_discharge_current_a, bat.max_charge_current_a) / bat.capacity_ah
+    alpha, beta = wear_rate_minorant(life, c_max)
+    slope = float(alpha[np.argmax(alpha * life.nominal_c_rate + beta)])
+    marginal = w * life.wear_rate_coefficient() * slope
+    return 1.0 + marginal / (float(bat.ocv(0.5)) * bat.capacity_ah)
+
+
 def wear_rate_minorant(model: CycleLifeModel, c_max: float, samples: int = 4001,
                        lines: int = 24):  # fmt: skip
     """Lines under the wear rate's shape f(c) = c sigma(c) on [0, c_max]: (alpha, beta) with
@@ -366,3 +397,28 @@ def wear_cost(ib, dt, wear):
                 b = b0 + (b1 - b0) * (c - c0) / (c1 - c0)
                 break
     return wear[0] * c * math.exp(wear[2] * (math.log(b) + wear[3] * c) - wear[4]) * dt
+
+
+def wear_cost_sym(ib, dt, problem, smoothing: float):
+    """w times the battery's wear [J] in a stage as a CasADi expression for the NLP (the
+    function of wear_cost, with second derivatives): abs(I_B) rounded as sqrt(I_B^2 + eps^2)
+    with eps = smoothing C/100 of the pack, and B(c)'s kinks rounded over ``smoothing`` / 10
+    times its shortest segment (physics.interp_sym); on bus-sort2 at 10 times the economic
+    weight ten times coarser roundings left IPOPT's optimum 0.4 % above dp's objective in the
+    plant, these 0.01 % below it. Both roundings raise the cost a little where they
+    act; the plan found is run in the exact plant, whose objective is the one reported. 0 (a
+    number) where the problem's wear weight is 0."""
+    import casadi as ca
+
+    from .physics import interp_sym
+
+    args = wear_args(problem)
+    if args is None:
+        return 0.0
+    life = problem.battery.cycle_life
+    q = problem.battery.capacity_ah
+    eps = smoothing * 0.01 * q
+    c = ca.sqrt(ib * ib + eps * eps) / q
+    width = 0.1 * smoothing * float(np.min(np.diff(life.c_rates))) if len(life.c_rates) > 1 else 0.0
+    b = interp_sym(c, life.c_rates, life.pre_exponential, width)
+    return args[0] * c * ca.exp(args[2] * (ca.log(b) + args[3] * c) - args[4]) * dt

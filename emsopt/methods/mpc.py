@@ -16,6 +16,10 @@ Two variants:
   battery chemical power P_B + kappa P_B^2, the SC's ESR loss as R_sc P^2 / V_mid^2. It is an
   approximation, not a relaxation: it gives no bound.
 
+Both carry the battery's weighted wear where the problem's ``wear_weight_j_per_pct`` is > 0, as
+the relaxation does (lines under the convex envelope of the wear rate, in the chemical power
+for ``cone``, in the terminal power for ``qp``; formulations/ageing.md section 4).
+
 The prediction is the route's demand by default; ``prediction="noise"`` multiplies the demand of
 every future stage by 1 + e, e ~ N(0, prediction_error) drawn once per route (seed), and
 ``prediction="scale"`` scales the traction part P_D - P_aux by 1 + prediction_error; the plant
@@ -36,6 +40,7 @@ from ..progress import Progress, resolve
 from . import register
 from ._heuristic import internal_power_request
 from .convex import E0, P0, Relaxation, battery_kappa
+from .convex.relaxation import wear_power
 
 VARIANTS = {"cone": "CLARABEL", "qp": "OSQP"}
 PAD_DT_S = 1e-6  # duration of the stages that pad a horizon beyond the route's end [s]
@@ -94,6 +99,10 @@ class QPApproximation:
         kp = self.kappa * P0
         obj = self.h @ p_b + kp * cp.sum_squares(yb) + beta * (cp.sum_squares(yd)
                                                                + cp.sum_squares(yc))  # fmt: skip
+        # the weighted battery wear, as the relaxation takes it, in the terminal power
+        wear = wear_power(problem, p_b, voc_max, cons)
+        if wear is not None:
+            obj = obj + self.h @ wear
         self.cp_problem = cp.Problem(cp.Minimize(obj), cons)
 
     def set_data(self, p_d, brake_cap, dt, e0, e_term, kappa):

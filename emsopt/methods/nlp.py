@@ -14,7 +14,8 @@ equalities and the root's branch an inequality):
     V_k - 2 R_sc I_sc,k >= 0,  Voc(s_k) - 2 R(s_k) I_B,k >= 0   (the physical root)
 
 with the windows, current limits, converter rating and brake capacity as bounds and the terminal
-SC condition as a bound on E_N. Objective: sum (Voc I_B + c_I I_B^2) dt. IPOPT needs second
+SC condition as a bound on E_N. Objective: sum (Voc I_B + c_I I_B^2) dt, plus the weighted
+battery wear where the problem's wear weight is > 0 (ageing.wear_cost_sym, abs(I_B) rounded). IPOPT needs second
 derivatives, so the converter map's kinks (at 0 W and at its breakpoints) and the SoC tables'
 kinks are rounded over a small width (``smoothing``); the plan found is then run in the exact
 plant by tracking its SC energy, and the plant's objective is the one reported.
@@ -35,6 +36,7 @@ import time
 import numpy as np
 
 from .._validate import integer, positive
+from ..ageing import wear_cost_sym
 from ..errors import InvalidParameterError, SolverError
 from ..physics import converter_sc_power_split_sym, interp_sym, sc_voltage, terminal_power
 from ..progress import Progress, resolve
@@ -117,7 +119,8 @@ class Program:
             (v - 2.0 * r_sc * i_sc) / (2.0 * r_sc * s_isc),
             (voc - 2.0 * rb * i_b) / (2.0 * float(bat.resistance_table_ohm.min()) * s_ib),
         )
-        cost = (voc * i_b + problem.current_weight * i_b * i_b) * dt / self.s_obj
+        cost = voc * i_b + problem.current_weight * i_b * i_b
+        cost = (cost * dt + wear_cost_sym(i_b, dt, problem, smoothing)) / self.s_obj
         stage = ca.Function("stage", [z, w, prm], [g, cost])
         # --- all stages -------------------------------------------------------------------------
         W = ca.MX.sym("W", len(ROWS), n)

@@ -182,23 +182,8 @@ class Relaxation:
             cons.append(self.q[rows] >= cp.multiply(a_j, self.p_int[rows]) + b_j / P0)
         if c_i > 0:  # c_I I^2 = c_I (P_chem / Voc)^2 >= c_I (P_chem / Voc_max,k)^2
             obj = obj + cp.sum(cp.multiply(c_i * P0 / voc_k**2 * self.h, cp.square(self.q)))
-        w_wear = problem.wear_weight_j_per_pct
-        if w_wear > 0 and not parametric:
-            # the battery's wear, w sigma(c) |I_B| dt Q_eol / (3600 Q N_nom) with c = |I_B| / Q,
-            # through lines under the convex envelope of c sigma(c) (ageing.wear_rate_minorant,
-            # slopes >= 0) at |I_B| >= |P_chem| / Voc_max,k (formulations/ageing.md section 4)
-            from ...ageing import wear_rate_minorant
-
-            life = bat.cycle_life
-            c_max = max(bat.max_discharge_current_a, bat.max_charge_current_a) / bat.capacity_ah
-            alpha, beta = wear_rate_minorant(life, c_max)
-            k_w = life.wear_rate_coefficient()  # [% / s] per unit of c sigma(c)
-            coef = w_wear * k_w / P0  # the wear as a power, in the program's unit
-            self.wear = cp.Variable(n, name="wear_power", nonneg=True)
-            c_of_q = P0 / (voc_k * bat.capacity_ah)  # C-rate per unit of |P_chem| / P0
-            abs_q = cp.abs(self.q)
-            for a_m, b_m in zip(alpha, beta):
-                cons.append(self.wear >= cp.multiply(coef * a_m * c_of_q, abs_q) + coef * b_m)
+        self.wear = wear_power(problem, self.q, voc_k, cons)
+        if self.wear is not None:
             obj = obj + self.h @ self.wear
         self.cp_problem = cp.Problem(cp.Minimize(obj), cons)
 
@@ -271,6 +256,34 @@ class Relaxation:
                 np.sum(np.maximum(cv_slack, 0) * self.problem.stages.dt[: self.n])
             ),
         }
+
+
+def wear_power(problem, p_chem, voc, cons):
+    """The battery's weighted wear rate as a convex program's variable (in P0), or None where
+    the problem's wear weight is 0: w sigma(c) |I_B| Q_eol / (3600 Q N_nom) with c = |I_B| / Q,
+    through lines under the convex envelope of c sigma(c) (ageing.wear_rate_minorant, slopes
+    >= 0) at |I_B| >= |P_chem| / Voc (formulations/ageing.md section 4). ``p_chem``: the
+    chemical power variable (scaled by P0); ``voc``: the largest open-circuit voltage [V] per
+    stage (or one for all), which makes the minorant a bound; the constraints are appended to
+    ``cons``. Constants only: the program stays DPP (mpc)."""
+    import cvxpy as cp
+
+    from ...ageing import wear_rate_minorant
+
+    w_wear = problem.wear_weight_j_per_pct
+    if not w_wear > 0:
+        return None
+    bat = problem.battery
+    life = bat.cycle_life
+    c_max = max(bat.max_discharge_current_a, bat.max_charge_current_a) / bat.capacity_ah
+    alpha, beta = wear_rate_minorant(life, c_max)
+    coef = w_wear * life.wear_rate_coefficient() / P0  # the wear as a power, in P0
+    wear = cp.Variable(p_chem.shape, name="wear_power", nonneg=True)
+    c_of_q = P0 / (np.asarray(voc, dtype=float) * bat.capacity_ah)  # C-rate per |P_chem| / P0
+    abs_q = cp.abs(p_chem)
+    for a_m, b_m in zip(alpha, beta):
+        cons.append(wear >= cp.multiply(coef * a_m * c_of_q, abs_q) + coef * b_m)
+    return wear
 
 
 def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
