@@ -9,7 +9,9 @@ taking regeneration the battery cannot), with the plant's own physics. s_k is th
 factor (J of battery chemical energy per J of SC energy; PMP's costate of the SC energy is
 lambda = -s, as the cost-to-go falls when the SC holds more), and it follows the SC's state of
 energy: s_k = lambda_0 + K_p (E_target - E_k) / (E_max - E_min) + K_i sum of the same error
-times dt / 1000 s. It needs no preview of the route; over the last
+times dt / 1000 s, all three scaled by ageing.wear_price_factor where the objective carries the
+battery's wear (a watt of battery power then costs more than a watt). It needs no preview of
+the route; over the last
 ``trip_end_stages`` stages the SC's rate is capped so that it meets the terminal condition.
 
 The minimiser (:func:`minimise_hamiltonian`) brackets on a grid that includes the converter
@@ -24,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from .._validate import integer, positive
-from ..ageing import wear_args, wear_cost
+from ..ageing import wear_args, wear_cost, wear_price_factor
 from ..errors import InvalidParameterError
 from ..physics import (
     _source_current,
@@ -179,12 +181,16 @@ class AECMSPolicy(KernelPolicy):
         e_term = problem.e_sc_terminal_min + 1e-9 * sc.energy_max_j
         self._acc = np.zeros(1)
         self._kernel = _decide
+        # with the wear in the objective a watt of battery power costs more than a watt: the
+        # factor (SC energy priced in battery cost) and its gains scale by that price
+        m = wear_price_factor(problem)
         self._args = (
             st.P_D, st.brake_cap, st.dt, self.e_target, sc.energy_upper_j - sc.energy_min_j,
-            self.lambda0, self.kp, self.ki, self._acc, trip_start, e_term, t_rem,
+            m * self.lambda0, m * self.kp, m * self.ki, self._acc, trip_start, e_term, t_rem,
             problem.current_weight, wear_args(problem), problem.plant,
         )  # fmt: skip
-        self.info = {"lambda0": self.lambda0, "kp": self.kp, "ki": self.ki}
+        self.info = {"lambda0": self.lambda0, "kp": self.kp, "ki": self.ki,
+                     "wear_price_factor": m}  # fmt: skip
         self.warm_up(problem)
         self._acc[0] = 0.0  # the warm-up call must not count in the integral
 
