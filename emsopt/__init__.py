@@ -47,6 +47,7 @@ from .gearbox import Gearbox
 from .methods import get_method, method_names, register
 from .motor import Motor
 from .parameters import ParameterSet, bundled_parameter_sets, load_parameter_set
+from .pareto import Pareto, pareto
 from .policy import Plan, PlantState, Policy
 from .powertrain import Powertrain
 from .problem import PowerSplitProblem
@@ -71,5 +72,5 @@ __all__ = [
     "Policy", "Powertrain", "PowerSplitProblem", "bundled_cycles", "from_cycle", "from_profile",
     "load_cycle", "read_csv", "read_gpx", "Result", "Route", "Scenario", "bundled_scenarios",
     "load_scenario", "simulate", "solve", "Stages", "build_stages", "Supercapacitor", "sweep",
-    "Vehicle",
+    "Vehicle", "Pareto", "pareto",
 ]  # fmt: skip

@@ -1,4 +1,5 @@
-"""Command line: ``emsopt scenarios | methods | solve | compare`` (architecture.md section 6).
+"""Command line: ``emsopt scenarios | methods | solve | compare | pareto | sweep | family``
+(architecture.md section 6).
 
 A user's mistake prints one line ``emsopt: error: ...`` and exits with status 2; a result that
 is not feasible makes ``solve`` exit with status 1.
@@ -189,6 +190,48 @@ def cmd_compare(args):
     return 0
 
 
+def cmd_pareto(args):
+    from .pareto import BASELINES, DEFAULT_METHODS, check_arguments, pareto
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, _pairs(args.set, "--set"))
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else list(
+        DEFAULT_METHODS)  # fmt: skip
+    baselines = list(BASELINES) if args.baselines is None else [
+        m.strip() for m in args.baselines.split(",") if m.strip()]  # fmt: skip
+    per = _method_options(args.option, methods + baselines)
+    weights = _split_values(args.weights) if args.weights else None
+    for flag in ("report", "csv", "plot"):  # before the run: an output that cannot be written
+        _check_output(getattr(args, flag), f"--{flag}")
+    if args.report and Path(args.report).suffix.lower() not in (".html", ".htm"):
+        raise InvalidParameterError(f"--report: '{args.report}' should end in .html")
+    problem, methods, weights, baselines = check_arguments(scenario.problem(), methods, weights,
+                                                           baselines, per)  # fmt: skip
+    print(problem.describe())
+    front = pareto(problem, methods, weights, baselines=baselines, progress=_progress, **per)
+    print(front.format_table())
+    bad = front.violations()
+    written = []
+    if args.csv:
+        front.to_pandas().to_csv(_make_folder(args.csv), index=False)
+        written.append(args.csv)
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        front.plot().savefig(_make_folder(args.plot), dpi=120)
+        written.append(args.plot)
+    if args.report:
+        written.append(front.report(_make_folder(args.report)))
+    if written:
+        print("wrote " + ", ".join(str(w) for w in written))
+    if len(bad):
+        print(f"emsopt: {', '.join(bad['method'])} below the certified frontier (a bug; please "
+              "report it)", file=sys.stderr)  # fmt: skip
+        return 1
+    return 0
+
+
 def cmd_family(args):
     from .family import bound_counts, parse_seeds, run_family, summary
 
@@ -363,6 +406,20 @@ def build_parser() -> argparse.ArgumentParser:
                     help="table: one row per method; thesis: the rows of thesis tables 3.3 to 3.5 "
                     "per method, one column per swept value")  # fmt: skip
     pc.set_defaults(func=cmd_compare)
+
+    pp = sub.add_parser("pareto", help="energy against battery wear: methods at several wear "
+                        "weights, with the certified frontier")  # fmt: skip
+    common(pp)
+    pp.add_argument("--methods", help="comma-separated methods run at every weight (default "
+                    "dp,aecms,convex)")  # fmt: skip
+    pp.add_argument("--baselines", help="comma-separated methods run once, drawn as points "
+                    "(default battery_only_no_regen,battery_only,moving_average; '' for none)")  # fmt: skip
+    pp.add_argument("--weights", help="wear weights [J per % of capacity], or multiples of the "
+                    "economic weight such as 10x (default 0,1x,3x,10x,30x,100x)")  # fmt: skip
+    pp.add_argument("--csv", help="write the points (and the bound at each weight) as CSV")
+    pp.add_argument("--plot", help="write the figure (PNG, SVG, PDF)")
+    pp.add_argument("--report", metavar="FILE.html", help="write a self-contained HTML report")
+    pp.set_defaults(func=cmd_pareto)
 
     pw = sub.add_parser("sweep", help="run a grid of scenarios x methods x parameters on Dask")
     pw.add_argument("--scenarios", default="bus-vecto-urban",

@@ -309,7 +309,7 @@ class Comparison:
 
         return comparison_figures(self)
 
-    def report(self, path) -> str:
+    def report(self, path, pareto=None) -> str:
         """Write the self-contained HTML report (emsopt.report): the scenario, the table, the
         figures with their captions and an interactive view, in one file that loads nothing
         from the network.
@@ -318,6 +318,9 @@ class Comparison:
         ----------
         path : str or path-like
             The HTML file to write.
+        pareto : Pareto, optional
+            An :func:`emsopt.pareto` run of the same scenario: adds its section (energy
+            against battery wear, the certified frontier).
 
         Returns
         -------
@@ -326,7 +329,7 @@ class Comparison:
         """
         from .report import write_report
 
-        return write_report(self, path)
+        return write_report(self, path, pareto=pareto)
 
     def plot(self, methods=None):
         """Demand, battery power and both SoCs over distance (or time), each method in its

@@ -529,6 +529,100 @@ def tradeoff_figure(comp):
     return _set_caption(fig, text)
 
 
+def pareto_figure(pareto, ax=None):
+    """Energy against battery wear (emsopt.pareto): each method's points over the weights
+    joined into its front, in its style; the baselines as single points; the certified
+    frontier F(x) = max_i (LB(w_i) - w_i x) as a black line with the region below it shaded,
+    where no policy can lie. Energy is the objective without the wear [kWh]; wear in a power
+    of ten of the per cent of nominal capacity chosen for the data."""
+    plt = _plt()
+
+    df = pareto.points
+    ok = df[df["feasible"]]
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(9, 5.4))
+    else:
+        fig = ax.figure
+    wear = ok["battery_wear_pct"].to_numpy()
+    top = float(np.max(wear)) if wear.size else 1.0
+    exp = int(math.floor(math.log10(top))) if top > 0 else 0
+    unit = 10.0**exp
+    x_hi = 1.15 * top if top > 0 else 1.0
+    xs = np.linspace(0.0, x_hi, 400)
+    f = pareto.frontier(xs)
+    # the energy axis spans the fronts; a baseline far above them (battery only without
+    # recuperation spends far more) is drawn at the top edge with its value written
+    y_all = ok["energy_J"].to_numpy() / 3.6e6
+    fronts_y = ok[ok["kind"] == "method"]["energy_J"].to_numpy() / 3.6e6
+    core = fronts_y if fronts_y.size else y_all
+    y_cap = np.inf
+    if core.size:
+        f_lo = float(np.min(core))
+        if np.isfinite(f).any():
+            f_lo = min(f_lo, float(np.min(f[np.isfinite(f) & (xs <= top)])) / 3.6e6)
+        y_cap = float(np.max(core)) + 1.5 * max(float(np.max(core)) - f_lo, 1e-3 * abs(f_lo))
+    lines = [(r, df[df["method"] == r]) for r in dict.fromkeys(ok["method"])]
+    for name, rows in lines:
+        rows = rows[rows["feasible"]].sort_values("battery_wear_pct")
+        style = method_style(name)
+        x, y = rows["battery_wear_pct"] / unit, rows["energy_J"] / 3.6e6
+        if (rows["kind"] == "baseline").all():
+            far = y > y_cap
+            if (~far).any():
+                ax.scatter(x[~far], y[~far], marker="D", s=46, color=style.color, zorder=4,
+                           edgecolor="white", label=f"{plain_text(name)} (baseline)",
+                           gid="baseline-point")  # fmt: skip
+            for xi, yi in zip(x[far], y[far]):
+                ax.scatter([xi], [y_cap], marker="^", s=60, color=style.color, zorder=4,
+                           clip_on=False, gid="baseline-off-axis",
+                           label=f"{plain_text(name)} (baseline, {yi:.4g} kWh: above the axis)")  # fmt: skip
+            continue
+        ax.plot(x, y, marker=style.marker, ms=5, lw=1.3, label=plain_text(name), zorder=3,
+                gid="method-front", **style.line())  # fmt: skip
+    finite = np.isfinite(f)
+    y_pts = np.minimum(y_all, y_cap)
+    if finite.any():
+        fk = f / 3.6e6
+        lo = min(float(np.min(fk[finite & (xs <= top)])) if top > 0 else float(fk[0]),
+                 float(np.min(y_pts)) if y_pts.size else float(fk[0]))  # fmt: skip
+        hi = float(np.max(y_pts)) if y_pts.size else float(np.max(fk[finite]))
+        pad = 0.06 * max(hi - lo, 1e-6)
+        floor = lo - pad
+        ax.plot(xs / unit, fk, color="black", lw=1.2, zorder=2, gid="frontier",
+                label="certified frontier max_i (LB(w_i) - w_i x)")  # fmt: skip
+        ax.fill_between(xs / unit, floor, fk, where=fk > floor, facecolor="0.88", hatch="///",
+                        edgecolor="0.6", lw=0.0, zorder=1, gid="certified-region",
+                        label="no policy can lie here (certified)")  # fmt: skip
+        ax.set_ylim(floor, hi + pad)
+    ax.set_xlim(0.0, x_hi / unit)
+    ax.set_xlabel(f"battery wear on the trip [1e{exp} % of nominal capacity]"
+                  if exp else "battery wear on the trip [% of nominal capacity]")  # fmt: skip
+    ax.set_ylabel("energy: battery chemical energy + c_I sum I_B^2 dt [kWh]")
+    ax.set_title(f"energy against battery wear: {plain_text(pareto.problem.name)}")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    wx = ", ".join(f"{w / pareto.economic_weight:.3g}" for w in pareto.weights)
+    text = (f"Each method's points are its runs at the wear weights {wx} times the economic "
+            f"weight ({pareto.economic_weight:.3g} J per %); no policy of any method can lie in "
+            "the shaded region, below the certified frontier")  # fmt: skip
+    fronts = ok[ok["kind"] == "method"]
+    if len(pareto.weights) > 1 and len(fronts):
+        best = min(dict.fromkeys(fronts["method"]),
+                   key=lambda m: fronts[fronts["method"] == m]["gap_pct"].mean())  # fmt: skip
+        rows = fronts[fronts["method"] == best].sort_values("weight_j_per_pct")
+        if len(rows) > 1 and rows["battery_wear_pct"].iloc[0] > 0:
+            a, b = rows.iloc[0], rows.iloc[-1]
+            cut = (1 - b["battery_wear_pct"] / a["battery_wear_pct"]) * 100
+            more = (b["energy_J"] / a["energy_J"] - 1) * 100
+            text += (f"; {best}'s wear falls {cut:.3g} % from the smallest to the largest weight "
+                     f"for {more:.3g} % more energy")  # fmt: skip
+    bad = pareto.violations()
+    if len(bad):
+        text += f"; BELOW THE FRONTIER (a bug): {_names(list(bad['method']))}"
+    return _set_caption(fig, text + ".")
+
+
 def track_figure(route):
     """The route's track drawn from latitude and longitude (GPX routes); None without."""
     if route is None or route.lat_deg is None or route.lon_deg is None:

@@ -533,15 +533,10 @@ def explorer_html(comp, methods=None) -> str:
     )
 
 
-def render_report(comp, *, title: str | None = None, methods=None) -> str:
-    """The report as one HTML string; ``methods`` chooses the methods the time series (and the
-    interactive view at first) show (emsopt.figures.select_results)."""
+def _head(title: str, note: str, problem) -> list[str]:
+    """The page's head, title, the line under it and the scenario's table."""
     from . import __version__
-    from .figures import comparison_figures, track_figure
 
-    p = comp.problem
-    title = title or f"emsopt comparison: {p.name}"
-    bound = comp.bound_J
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
@@ -551,27 +546,102 @@ def render_report(comp, *, title: str | None = None, methods=None) -> str:
         f"<style>{CSS}</style><script>{SCRIPT}</script></head><body>",
         f"<h1>{html.escape(title)}</h1>",
         f'<p class="small">emsopt {html.escape(__version__)}, written '
-        f"{_dt.datetime.now().isoformat(timespec='seconds')}. "
-        + (
-            f"Certified lower bound (convex relaxation): {bound / 3.6e6:.4f} kWh."
-            if bound
-            else "No bound was computed (compare(..., bound=False))."
-        )
-        + "</p>",
+        f"{_dt.datetime.now().isoformat(timespec='seconds')}. {html.escape(note)}</p>",
         '<h2 id="scenario">Scenario</h2><table id="scenario-table"><tbody>',
     ]
-    for key, value in _summary_rows(p):
+    for key, value in _summary_rows(problem):
         parts.append(f'<tr><th class="s">{html.escape(key)}</th>'
                      f'<td class="s">{html.escape(value)}</td></tr>')  # fmt: skip
     parts.append("</tbody></table>")
+    return parts
+
+
+def render_report(comp, *, title: str | None = None, methods=None, pareto=None) -> str:
+    """The report as one HTML string; ``methods`` chooses the methods the time series (and the
+    interactive view at first) show (emsopt.figures.select_results); ``pareto`` (an
+    emsopt.Pareto of the same scenario) adds the energy-against-wear section."""
+    from .figures import comparison_figures, track_figure
+
+    p = comp.problem
+    title = title or f"emsopt comparison: {p.name}"
+    bound = comp.bound_J
+    note = (f"Certified lower bound (convex relaxation): {bound / 3.6e6:.4f} kWh." if bound
+            else "No bound was computed (compare(..., bound=False)).")  # fmt: skip
+    parts = _head(title, note, p)
     import matplotlib.pyplot as plt
 
     try:
         figs = comparison_figures(comp, methods=methods)
         track = track_figure(p.route)
-        return _assemble(parts, figs, track, comp, methods)
+        return _assemble(parts, figs, track, comp, methods, pareto)
     finally:
         plt.close("all")
+
+
+def pareto_html(front) -> str:
+    """The energy-against-wear section (id ``pareto``): the figure with its caption, the
+    bound at each weight and the table of points."""
+    from .figures import caption
+
+    fig = front.plot()
+    text = caption(fig)
+    img = _png(fig)
+    rows = []
+    for _, r in front.to_pandas().iterrows():
+        w = r["weight_j_per_pct"]
+        wx = "-" if not np.isfinite(w) else f"{w / front.economic_weight:.3g}"
+        gap = r["gap_pct"]
+        gap = "-" if gap is None or not np.isfinite(gap) else f"{gap:.3f}"
+        bad = ' class="bad"' if not r["feasible"] else ""
+        rows.append(
+            f'<tr{bad}><td class="s">{html.escape(str(r["method"]))}</td>'
+            f'<td class="s">{html.escape(str(r["kind"]))}</td><td>{wx}</td>'
+            f"<td>{r['energy_J'] / 3.6e6:.4f}</td><td>{r['battery_wear_pct'] * 1e4:.4f}</td>"
+            f"<td>{r['objective_J'] / 3.6e6:.4f}</td><td>{gap}</td>"
+            f'<td class="s">{html.escape(str(r["status"]))}</td></tr>'
+        )
+    bounds = ", ".join(f"{w / front.economic_weight:.3g}x: {b / 3.6e6:.4f} kWh"
+                       for w, b in zip(front.weights, front.bounds_J))  # fmt: skip
+    head = ("<th>method</th><th>kind</th><th>wear weight [x economic]</th>"
+            "<th>energy [kWh]</th><th>battery wear [1e-4 %]</th><th>objective [kWh]</th>"
+            "<th>gap to the bound at its weight [%]</th><th>status</th>")  # fmt: skip
+    return "\n".join([
+        '<h2 id="pareto">Energy against battery wear</h2>',
+        '<p class="small">The objective J = E + w x (E: the battery\'s chemical energy and c_I '
+        "sum I_B^2 dt; x: the battery's wear, % of nominal capacity; w: the wear weight). The "
+        "certified bound LB(w) at each weight makes E >= LB(w) - w x hold for every feasible "
+        "policy; the frontier is their upper envelope. Economic weight: "
+        f"{front.economic_weight:.4g} J per %. Bounds: {html.escape(bounds)}.</p>",
+        f'<figure id="fig-pareto"><img alt="energy against battery wear" '
+        f'src="data:image/png;base64,{img}"><figcaption><b>Energy against battery wear.</b> '
+        f"{html.escape(text)}</figcaption></figure>",
+        f'<table id="pareto-table"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}'
+        "</tbody></table>",
+    ])  # fmt: skip
+
+
+def render_pareto_report(front, *, title: str | None = None) -> str:
+    """A report of an emsopt.Pareto alone: the scenario and the energy-against-wear section."""
+    import matplotlib.pyplot as plt
+
+    title = title or f"emsopt energy against battery wear: {front.problem.name}"
+    note = (f"{len(front.weights)} wear weights, {len(front.points)} runs, each through the "
+            "one plant.")  # fmt: skip
+    try:
+        parts = _head(title, note, front.problem)
+        parts.append(pareto_html(front))
+        parts.append("</body></html>")
+        return "\n".join(parts)
+    finally:
+        plt.close("all")
+
+
+def write_pareto_report(front, path, *, title: str | None = None) -> str:
+    """Write :func:`render_pareto_report` to ``path`` (its folder must exist); returns the path
+    as a string."""
+    path = _report_path(path)
+    path.write_text(render_pareto_report(front, title=title), encoding="utf-8")
+    return str(path)
 
 
 def _table_note(comp) -> str:
@@ -588,7 +658,7 @@ def _table_note(comp) -> str:
     return text + ". Rows in red did not meet the demand or the terminal SC condition."
 
 
-def _assemble(parts, figs, track, comp, methods=None) -> str:
+def _assemble(parts, figs, track, comp, methods=None, pareto=None) -> str:
     from .figures import FIGURES, caption
 
     if track is not None:
@@ -600,6 +670,8 @@ def _assemble(parts, figs, track, comp, methods=None) -> str:
     parts.append(f'<p class="small">{html.escape(_table_note(comp))}</p>')
     parts.append(table_html(comp))
     parts.append(explorer_html(comp, methods))
+    if pareto is not None:
+        parts.append(pareto_html(pareto))
     parts.append('<h2 id="figures">Figures</h2>')
     for key, title in FIGURES:
         fig = figs[key]
@@ -613,12 +685,18 @@ def _assemble(parts, figs, track, comp, methods=None) -> str:
     return "\n".join(parts)
 
 
-def write_report(comp, path, *, title: str | None = None, methods=None) -> str:
-    """Write the report to ``path`` (its folder must exist); returns the path as a string."""
+def _report_path(path) -> Path:
     path = Path(path)
     if path.suffix.lower() not in (".html", ".htm"):
         raise InvalidParameterError(f"report: '{path}' should end in .html")
     if not path.parent.exists():
         raise InvalidParameterError(f"report: folder '{path.parent}' does not exist")
-    path.write_text(render_report(comp, title=title, methods=methods), encoding="utf-8")
+    return path
+
+
+def write_report(comp, path, *, title: str | None = None, methods=None, pareto=None) -> str:
+    """Write the report to ``path`` (its folder must exist); returns the path as a string."""
+    path = _report_path(path)
+    path.write_text(render_report(comp, title=title, methods=methods, pareto=pareto),
+                    encoding="utf-8")  # fmt: skip
     return str(path)

@@ -151,18 +151,48 @@ def test_dp_trades_energy_for_wear_and_stays_the_best_method():
         assert worn.objective_J <= other.objective_J * (1 + 1e-3), m
 
 
-@pytest.mark.parametrize("method", ["ecms", "aecms"])
-def test_the_hamiltonian_rules_trade_energy_for_wear(method):
+@pytest.mark.parametrize("method", ["ecms", "aecms", "mpc", "mpc-qp", "nlp"])
+def test_every_optimising_method_trades_energy_for_wear(method):
     """ecms and aecms minimise H = P_chem + c_I I^2 + s P_sc_int + w x the wear rate at every
-    stage: at 10 times the economic weight they wear the battery less than at w = 0 and do
+    stage, mpc's programs (both variants) carry the wear's minorant and nlp the wear itself
+    (rounded): at 10 times the economic weight they wear the battery less than at w = 0 and do
     better by the weighted objective than their energy-only runs would."""
     from emsopt.ageing import economic_wear_weight
 
     scenario = emsopt.load_scenario("bus-sort2")
     w = 10 * economic_wear_weight(scenario.problem().battery)
-    plain = emsopt.solve(scenario.problem(), method).metrics
-    worn = emsopt.solve(scenario.with_overrides({"wear_weight_j_per_pct": w}).problem(), method)
+    opts = {"mpc-qp": {"variant": "qp"}}.get(method, {})
+    method = method.split("-")[0]
+    plain = emsopt.solve(scenario.problem(), method, **opts).metrics
+    worn = emsopt.solve(scenario.with_overrides({"wear_weight_j_per_pct": w}).problem(), method,
+                        **opts)  # fmt: skip
     assert worn.status == "ok"
     assert worn.metrics["battery_wear_pct"] < 0.9 * plain["battery_wear_pct"]
     plain_at_w = plain["battery_chemical_energy_J"] + w * plain["battery_wear_pct"]
     assert worn.objective_J < plain_at_w
+
+
+def test_aecms_prices_sc_energy_at_the_weighted_cost_of_battery_power():
+    """aecms scales its equivalence factor by m = 1 + w K_w alpha / (Voc(0.5) Q), alpha the
+    envelope's slope at the nominal C-rate (by hand here from the minorant's lines); the
+    relaxation's SC multiplier grows the same way, and with it the rule meets the terminal
+    condition on car-udds at 3 times the economic weight (it ran the SC empty unscaled)."""
+    from emsopt.ageing import economic_wear_weight, wear_rate_minorant
+    from emsopt.methods.convex.relaxation import sc_dual
+
+    scenario = emsopt.load_scenario("car-udds")
+    bat = scenario.problem().battery
+    w = 3 * economic_wear_weight(bat)
+    problem = scenario.with_overrides({"wear_weight_j_per_pct": w}).problem()
+    life = bat.cycle_life
+    alpha, beta = wear_rate_minorant(life, max(bat.max_discharge_current_a,
+                                               bat.max_charge_current_a) / bat.capacity_ah)  # fmt: skip
+    slope = alpha[np.argmax(alpha * 0.5 + beta)]
+    k_w = EOL_PCT / (3600.0 * life.cycles_to_end_of_life(0.5))
+    m = 1 + w * k_w * slope / (float(bat.ocv(0.5)) * bat.capacity_ah)
+    r = emsopt.solve(problem, "aecms")
+    assert r.info["wear_price_factor"] == pytest.approx(m, rel=1e-12) and m > 1.1
+    plain = sc_dual(scenario.problem())
+    assert sc_dual(problem) / plain == pytest.approx(m, rel=0.08)
+    assert r.status == "ok"
+    assert emsopt.solve(scenario.problem(), "aecms").info["wear_price_factor"] == 1.0
