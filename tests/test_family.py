@@ -141,3 +141,58 @@ def test_emsopt_family_cli_writes_one_row_per_seed_and_method_and_resumes(tmp_pa
     assert "6 already in" in capsys.readouterr().err
     df2 = pd.read_csv(out)
     assert len(df2) == 6 and df2["cell_id"].is_unique
+
+
+WEAR_FACTORS = (1.0, 10.0, 100.0)  # times the economic weight of the problem's battery
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_bound_and_dp_hold_with_the_battery_wear_on_the_family(seed):
+    """With the wear in the objective (issue 16) at 1, 10 or 100 times the economic weight
+    (drawn per seed): the bound below every feasible result and random plans, and dp at 1001
+    points not beaten by the heuristics (1e-6) nor, beyond its grid's resolution, by convex."""
+    import dataclasses
+
+    from emsopt.ageing import economic_wear_weight
+
+    base = random_problem(seed)
+    rng = np.random.default_rng([seed, 16])
+    factor = float(rng.choice(WEAR_FACTORS))
+    w = factor * economic_wear_weight(base.battery)
+    problem = dataclasses.replace(base, wear_weight_j_per_pct=w)
+    results = {m: _run(problem, m) for m in ("dp", *HEURISTICS, "convex")}
+    rated = problem.powertrain.converter.rated_power_w
+    for i, scale in enumerate((0.05, 0.3)):
+        plan = emsopt.Plan(rng.uniform(-1, 1, problem.n) * rated * scale)
+        results[f"random plan {i}"] = emsopt.simulate(problem, plan, method=f"random {i}")
+    feasible = {m: r for m, r in results.items() if not isinstance(r, Exception) and r.feasible}
+    for r in feasible.values():
+        assert r.objective_J == pytest.approx(
+            r.metrics["battery_chemical_energy_J"] + w * r.metrics["battery_wear_pct"]
+            + problem.current_weight * float(np.dot(r["I_B"] ** 2, problem.stages.dt)),
+            rel=1e-9)  # fmt: skip
+    try:
+        lb = lower_bound(problem)
+    except InfeasibleProblemError:
+        assert not feasible, list(feasible)
+        return
+    for m, r in feasible.items():
+        assert lb <= r.objective_J + 1e-9 * abs(r.objective_J), (factor, m, lb, r.objective_J)
+    if "dp" not in feasible:
+        assert not feasible, f"dp: {results['dp']}; feasible: {list(feasible)}"
+        return
+    # dp's grid: a continuous trajectory is followed within half a grid step per stage, each
+    # step of SC energy worth at most m (ageing.wear_price_factor) of battery cost and its
+    # losses; with the wear, the objective (energy less regeneration plus wear) can be near 0,
+    # so the grid's error is measured by this, not relative to the objective (seed 26 at 10x:
+    # dp 1001 points -0.256 MJ, 4001 points -0.297 MJ, convex -0.294 MJ, nlp -0.307 MJ)
+    from emsopt.ageing import wear_price_factor
+
+    dp = feasible["dp"]
+    grid_tol = problem.n * dp.info["grid_resolution_J"] * wear_price_factor(problem)
+    for m, r in feasible.items():
+        if m == "dp" or m.startswith("random"):
+            continue
+        tol = max(GRID_RTOL * abs(r.objective_J), grid_tol) if m == "convex" else (
+            1e-6 * abs(r.objective_J))  # fmt: skip
+        assert dp.objective_J <= r.objective_J + tol, (factor, m, dp.objective_J, r.objective_J)
