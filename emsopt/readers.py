@@ -21,6 +21,7 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from .errors import EmsoptError, InvalidRouteError, UnknownNameError
 from .limits import MAX_DURATION_S, MAX_GRADE, MAX_SPEED_MPS, MIN_STAGE_S, check_range, read_text
@@ -194,35 +195,51 @@ def _elevation(name, ds, grade, elevation_m):
     return np.concatenate([[0.0], np.cumsum(ds * np.sin(theta))])
 
 
-def _collapse_standstill(s, v, z, dt, *, name, source) -> Route:
-    """Merge samples that do not move (ds = 0) into one knot and a stop with their dwell."""
-    keep = [0]
-    stops_s, stops_dwell = [], []
+@njit(cache=True)
+def _standstill_runs(s, dt):
+    """The kept samples and the stops of _collapse_standstill (a loop over the samples,
+    compiled: a route of 1e6 samples took 7 s in Python)."""
+    n = s.size
+    keep = np.empty(n, dtype=np.int64)
+    stops_s = np.empty(n)
+    stops_dwell = np.empty(n)
+    nk, ns = 1, 0
+    keep[0] = 0
     dwell = 0.0
-    for i in range(1, s.size):
-        if s[i] - s[keep[-1]] <= 1e-9 * max(1.0, abs(s[i])):
+    for i in range(1, n):
+        last = s[keep[nk - 1]]
+        if s[i] - last <= 1e-9 * max(1.0, abs(s[i])):
             dwell += dt[i - 1]
             continue
         if dwell > 0:
-            stops_s.append(s[keep[-1]])
-            stops_dwell.append(dwell)
+            stops_s[ns] = last
+            stops_dwell[ns] = dwell
+            ns += 1
             dwell = 0.0
-        keep.append(i)
+        keep[nk] = i
+        nk += 1
     if dwell > 0:
-        stops_s.append(s[keep[-1]])
-        stops_dwell.append(dwell)
-    keep = np.array(keep)
+        stops_s[ns] = s[keep[nk - 1]]
+        stops_dwell[ns] = dwell
+        ns += 1
+    return keep[:nk].copy(), stops_s[:ns].copy(), stops_dwell[:ns].copy()
+
+
+def _collapse_standstill(s, v, z, dt, *, name, source) -> Route:
+    """Merge samples that do not move (ds = 0) into one knot and a stop with their dwell."""
+    keep, stops_s, stops_dwell = _standstill_runs(np.asarray(s, dtype=float),
+                                                  np.asarray(dt, dtype=float))  # fmt: skip
     if keep.size < 2:
         raise InvalidRouteError(f"{name}: the vehicle never moves; a route needs distance > 0")
     v_k = v[keep].copy()
-    for p in stops_s:  # stop knots have speed 0 by construction (both neighbours were 0)
-        v_k[np.searchsorted(s[keep], p)] = 0.0
+    # stop knots have speed 0 by construction (both neighbours were 0)
+    v_k[np.searchsorted(s[keep], stops_s)] = 0.0
     return Route(
         s_m=s[keep],
         v_mps=v_k,
         z_m=z[keep],
-        stop_s_m=np.array(stops_s),
-        stop_dwell_s=np.array(stops_dwell),
+        stop_s_m=stops_s,
+        stop_dwell_s=stops_dwell,
         name=name,
         source=source,
     )
@@ -269,7 +286,9 @@ def read_csv(path, *, name: str | None = None) -> Route:
     return route
 
 
-def _read_csv_text(text: str, *, source: str) -> Route:
+def _exact_columns(text: str, source: str) -> dict:
+    """The columns of any CSV the csv module reads, field by field (the reference reader,
+    whose errors name the row and column)."""
     try:
         rows = list(csv.reader(io.StringIO(text)))
     except csv.Error as exc:  # a field longer than the csv module's limit, a NUL byte
@@ -278,10 +297,31 @@ def _read_csv_text(text: str, *, source: str) -> Route:
     if not rows:
         raise InvalidRouteError(f"{source}: empty CSV; expected a header and at least 2 rows")
     header = [h.strip() for h in rows[0]]
-    known = {
-        "time_s", "distance_m", "distance_km", "speed_mps", "speed_kmh",
-        "elevation_m", "grade", "grade_pct", "dwell_s",
-    }  # fmt: skip
+    _check_header(header, source)
+    data = {h: [] for h in header}
+    for line_no, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise InvalidRouteError(
+                f"{source}: row {line_no} has {len(row)} fields, the header has {len(header)}"
+            )
+        for h, cell in zip(header, row):
+            try:
+                data[h].append(float(cell))
+            except ValueError:
+                raise InvalidRouteError(
+                    f"{source}: row {line_no}, column '{h}': '{cell}' is not a number"
+                ) from None
+    return {h: np.array(vals) for h, vals in data.items()}
+
+
+_CSV_COLUMNS = frozenset({
+    "time_s", "distance_m", "distance_km", "speed_mps", "speed_kmh",
+    "elevation_m", "grade", "grade_pct", "dwell_s",
+})  # fmt: skip
+
+
+def _check_header(header, source) -> None:
+    known = _CSV_COLUMNS
     unknown = [h for h in header if h not in known]
     if unknown and len(unknown) == len(header):  # not a header at all: quote none of it
         raise InvalidRouteError(
@@ -299,20 +339,40 @@ def _read_csv_text(text: str, *, source: str) -> Route:
     if len(set(header)) != len(header):
         twice = next(h for h in header if header.count(h) > 1)
         raise InvalidRouteError(f"{source}: the column '{twice[:32]}' appears twice in the header")
-    data = {h: [] for h in header}
-    for line_no, row in enumerate(rows[1:], start=2):
-        if len(row) != len(header):
-            raise InvalidRouteError(
-                f"{source}: row {line_no} has {len(row)} fields, the header has {len(header)}"
-            )
-        for h, cell in zip(header, row):
-            try:
-                data[h].append(float(cell))
-            except ValueError:
-                raise InvalidRouteError(
-                    f"{source}: row {line_no}, column '{h}': '{cell}' is not a number"
-                ) from None
-    cols = {h: np.array(vals) for h, vals in data.items()}
+
+
+def _fast_columns(text: str, source: str):
+    """The columns of a plain CSV (no quotes, every field a finite number, every row as long
+    as the header) parsed by pandas' C reader: {header: array}, or None for any other file,
+    which the exact reader below then reads (and names the row and column of what is wrong).
+    The same rows are kept as there: blank rows, rows of empty fields and rows whose first
+    field starts with '#' are skipped."""
+    if '"' in text or "\r" in text.replace("\r\n", "\n") or "\x00" in text:
+        return None
+    lines = [ln.rstrip("\r") for ln in text.split("\n")]
+    lines = [ln for ln in lines if not ln.startswith("#") and ln.replace(",", "").strip()]
+    if len(lines) < 2:
+        return None
+    header = [h.strip() for h in lines[0].split(",")]
+    _check_header(header, source)
+    import pandas as pd
+
+    try:
+        df = pd.read_csv(io.StringIO("\n".join(lines[1:])), header=None, names=range(len(header)),
+                         dtype=float, engine="c", skip_blank_lines=False,
+                         skipinitialspace=True)  # fmt: skip
+    except Exception:  # a field that is not a number, a row too long: the exact reader says so
+        return None
+    arr = df.to_numpy(dtype=float)
+    if arr.shape != (len(lines) - 1, len(header)) or not np.all(np.isfinite(arr)):
+        return None  # a short row (NaN), a non-finite value: the exact reader says which
+    return {h: arr[:, i].copy() for i, h in enumerate(header)}
+
+
+def _read_csv_text(text: str, *, source: str) -> Route:
+    cols = _fast_columns(text, source)
+    if cols is None:
+        cols = _exact_columns(text, source)
     for h, a in cols.items():
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:

@@ -286,7 +286,7 @@ def position_kinematics(route: Route, ds: float = 20.0, dt_mode: str = "instant"
     # cut give way to it, so stages next to a cut are between ds / 4 and 1.25 ds long.
     cuts = route.s_m[1:-1][route.v_mps[1:-1] == 0]
     if cuts.size:
-        near = np.abs(bounds[1:-1, None] - cuts[None, :]).min(axis=1) < ds / 4
+        near = _distance_to_nearest(bounds[1:-1], cuts) < ds / 4
         bounds = np.unique(np.concatenate([bounds[[0]], bounds[1:-1][~near], cuts, bounds[[-1]]]))
     v_b = route.speed_at(bounds)
     t_b = route.moving_time_at(bounds)
@@ -310,6 +310,16 @@ def position_kinematics(route: Route, ds: float = 20.0, dt_mode: str = "instant"
         seg = np.searchsorted(bounds, route.stop_s_m, side="left") - 1
         kin = _insert_dwell(kin, seg + 1, route.stop_dwell_s, route.stop_s_m)
     return kin
+
+
+def _distance_to_nearest(x, points):
+    """For each of ``x``, the distance to the nearest of ``points`` (sorted): memory linear in
+    len(x) + len(points) (a len(x) by len(points) matrix of distances took 40 GiB on a route
+    of 1e6 samples, issue 17)."""
+    i = np.searchsorted(points, x)
+    left = points[np.clip(i - 1, 0, points.size - 1)]
+    right = points[np.clip(i, 0, points.size - 1)]
+    return np.minimum(np.abs(x - left), np.abs(right - x))
 
 
 def _insert_dwell(kin: dict, at, dwell, where) -> dict:

@@ -135,3 +135,39 @@ def test_gpx_with_a_speed_per_point(tmp_path):
     r = emsopt.read_gpx(f, smoothing_m=0)
     assert np.allclose(r.v_mps, [8, 9, 10, 11])
     assert r.z_m[-1] - r.z_m[0] == pytest.approx(3.0)
+
+
+def test_the_fast_csv_reader_reads_what_the_exact_reader_reads(tmp_path):
+    """readers._fast_columns (pandas' C parser) and _exact_columns (the csv module, field by
+    field) give the same columns on plain files with blank rows, comment rows, CRLF line ends,
+    spaces after commas and rows of empty fields; files the fast reader does not take (quoted
+    fields, a bad number) go to the exact one, whose error names the row and column."""
+    from emsopt.readers import _exact_columns, _fast_columns
+
+    rng = np.random.default_rng(7)
+    for trial in range(20):
+        n = int(rng.integers(2, 300))
+        t = np.cumsum(rng.uniform(0.5, 2.0, n))
+        v = np.maximum(rng.normal(5, 4, n), 0).round(int(rng.integers(0, 7)))
+        lines = ["time_s, speed_mps"] + [f"{float(a)!r},{' ' * (i % 3)}{float(b)!r}" for i, (a, b)
+                                         in enumerate(zip(t, v))]  # fmt: skip
+        for _ in range(int(rng.integers(0, 5))):
+            lines.insert(int(rng.integers(1, len(lines))), str(rng.choice(["", "# note", " , ",
+                                                                          "#,1"])))  # fmt: skip
+        text = ("\r\n" if trial % 2 else "\n").join(lines) + "\n"
+        fast = _fast_columns(text, "t.csv")
+        exact = _exact_columns(text, "t.csv")
+        assert fast is not None and fast.keys() == exact.keys()
+        for k in exact:
+            assert np.array_equal(fast[k], exact[k]), (trial, k)
+    quoted = 'time_s,speed_mps\n0,"1.5"\n1,2\n'
+    assert _fast_columns(quoted, "q.csv") is None
+    assert np.array_equal(_exact_columns(quoted, "q.csv")["speed_mps"], [1.5, 2.0])
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time_s,speed_mps\n0,1\n1,2\n2,x3\n3,4\n")
+    with pytest.raises(emsopt.InvalidRouteError, match="row 4, column 'speed_mps': 'x3'"):
+        emsopt.read_csv(bad)
+    short = tmp_path / "short.csv"
+    short.write_text("time_s,speed_mps\n0,1\n1\n2,2\n")
+    with pytest.raises(emsopt.InvalidRouteError, match="row 3 has 1 fields"):
+        emsopt.read_csv(short)

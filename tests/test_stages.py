@@ -151,3 +151,34 @@ def test_time_stages_get_no_sliver_from_a_rounding_remainder(bus):
     t[-1] = 40.25
     kin = time_kinematics(emsopt.from_cycle(t, v), 1.0)
     assert kin["dt"].size == 41 and kin["dt"][-1] == pytest.approx(0.25)
+
+
+def test_position_stages_take_memory_linear_in_stages_and_stops():
+    """Grid points near a point of zero speed give way to it (stages.py): found by a sorted
+    search, not a stages x points matrix of distances (which took 40 GiB on a route of 1e6
+    samples, issue 17). Here 50,000 stages and 2,000 such points: that matrix alone would be
+    0.8 GB; the whole build stays under 150 MB, and the distances equal the matrix's."""
+    import tracemalloc
+
+    from emsopt.stages import _distance_to_nearest
+
+    rng = np.random.default_rng(2)
+    for _ in range(100):
+        x = np.sort(rng.uniform(0, 100, int(rng.integers(0, 60))))
+        p = np.sort(np.concatenate([rng.uniform(-10, 110, int(rng.integers(1, 30))), x[:2]]))
+        ref = np.abs(x[:, None] - p[None, :]).min(axis=1) if x.size else x
+        assert np.array_equal(_distance_to_nearest(x, p), ref)
+    t = np.arange(300_000, dtype=float)
+    v = np.abs(6.0 * np.sin(t * np.pi / 150.0))  # zero speed every 150 s: 2,000 times
+    v[v < 0.05] = 0.0
+    route = emsopt.from_cycle(t, v, name="many stops")
+    assert np.count_nonzero(route.v_mps[1:-1] == 0) >= 1900
+    powertrain = emsopt.load_parameter_set("bus").to_powertrain()
+    tracemalloc.start()
+    try:
+        st = emsopt.build_stages(route, powertrain, kind="position", ds=20.0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert st.n > 50_000
+    assert peak < 150e6, peak
