@@ -46,7 +46,7 @@ def run(scenario: str, method: str) -> dict:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(DEFAULT_OUT))
-    ap.add_argument("--scenarios", default=",".join(emsopt.bundled_scenarios()))
+    ap.add_argument("--scenarios", default=",".join(emsopt.bundled_scenarios(long=False)))
     ap.add_argument("--methods", default=",".join(method_names()))
     ap.add_argument(
         "--update",

@@ -366,9 +366,19 @@ class Route:
                 stops[end] = self.s_m[-1] + lap * length
                 dwells[end] = dwells.get(end, 0.0) + lap_stop_s
         keys = sorted(stops)
+        s = np.concatenate(s)
+        # every stop is at a knot, but a lap's first stop (at its start) and the knot there
+        # (the previous lap's last) are sums in another order, apart by an ulp or so (on 7 laps
+        # of VECTO urban: 3e-11 m, which put the stop on the pull-away): snap to the knot
+        stop_s = np.array([stops[k] for k in keys])
+        if stop_s.size:
+            j = np.clip(np.searchsorted(s, stop_s), 1, s.size - 1)
+            j = np.where(np.abs(s[j - 1] - stop_s) <= np.abs(s[j] - stop_s), j - 1, j)
+            close = np.abs(s[j] - stop_s) <= 1e-9 * np.maximum(1.0, np.abs(stop_s))
+            stop_s = np.where(close, s[j], stop_s)
         return Route(
-            np.concatenate(s), np.concatenate(v), np.concatenate(z),
-            stop_s_m=np.array([stops[k] for k in keys]),
+            s, np.concatenate(v), np.concatenate(z),
+            stop_s_m=stop_s,
             stop_dwell_s=np.array([dwells[k] for k in keys]),
             name=f"{self.name} x{laps}" if laps > 1 else self.name,
             source=self.source,

@@ -63,8 +63,19 @@ SCHEMA = {
 }
 
 
-def bundled_scenarios() -> list[str]:
+#: Bundled scenarios of the route model's scale (issue 17): a day's route of about 15,000
+#: stages, for benchmarks and studies; the tests that run every method on every scenario leave
+#: them out (``bundled_scenarios(long=False)``).
+LONG_SCENARIOS = ("bus-long",)
+
+
+def bundled_scenarios(long: bool = True) -> list[str]:
     """Names of the scenarios shipped with emsopt.
+
+    Parameters
+    ----------
+    long : bool, default True
+        Include the long ones (:data:`LONG_SCENARIOS`: bus-long, 277 km).
 
     Returns
     -------
@@ -73,7 +84,8 @@ def bundled_scenarios() -> list[str]:
     """
     from .readers import bundled_names
 
-    return bundled_names("scenarios", ".toml")
+    names = bundled_names("scenarios", ".toml")
+    return names if long else [n for n in names if n not in LONG_SCENARIOS]
 
 
 @dataclass

@@ -45,6 +45,6 @@ def test_every_method_gives_the_reference_objective(scenario, method, row):
 def test_the_reference_covers_every_method_and_scenario():
     from emsopt.methods import method_names
 
-    assert set(TABLE) == set(emsopt.bundled_scenarios())
+    assert set(TABLE) == set(emsopt.bundled_scenarios(long=False))
     for rows in TABLE.values():
         assert set(rows) == set(method_names())
