@@ -19,7 +19,7 @@ The public names, by what they are for:
   :class:`PlantState`);
 * running: :func:`solve` and :func:`simulate` (a :class:`Result`), :func:`compare` and
   :func:`compare_sweep` (:class:`Comparison`, :class:`SweepComparison`), :func:`sweep` (on
-  Dask);
+  Dask), :func:`pareto` (energy against battery wear, :class:`Pareto`);
 * errors: :class:`EmsoptError` and its subclasses.
 
 Examples
@@ -28,6 +28,14 @@ Examples
 >>> problem = emsopt.load_scenario("bus-vecto-urban").problem()  # doctest: +SKIP
 >>> print(emsopt.solve(problem, "dp").summary())  # doctest: +SKIP
 """
+
+import os as _os
+
+# numba's OpenMP threads (dp's parallel rows) busy-wait between parallel regions by default:
+# with the cores shared (a notebook beside a test run, several Dask workers) dp ran 3 to 40
+# times slower; waiting passively costs about 6 % on an idle machine (BENCHMARKS.md, dp).
+# Set before the OpenMP runtime starts; OMP_WAIT_POLICY=active in the environment keeps it.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from . import family
 from .ageing import CycleLifeModel

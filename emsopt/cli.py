@@ -208,7 +208,8 @@ def cmd_pareto(args):
     problem, methods, weights, baselines = check_arguments(scenario.problem(), methods, weights,
                                                            baselines, per)  # fmt: skip
     print(problem.describe())
-    front = pareto(problem, methods, weights, baselines=baselines, progress=_progress, **per)
+    front = pareto(problem, methods, weights, baselines=baselines, progress=_progress,
+                   joint_bound=not args.plain_bound, **per)  # fmt: skip
     print(front.format_table())
     bad = front.violations()
     written = []
@@ -414,8 +415,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "dp,aecms,convex)")  # fmt: skip
     pp.add_argument("--baselines", help="comma-separated methods run once, drawn as points "
                     "(default battery_only_no_regen,battery_only,moving_average; '' for none)")  # fmt: skip
-    pp.add_argument("--weights", help="wear weights [J per % of capacity], or multiples of the "
+    pp.add_argument("--weights", help="wear weights [J per %% of capacity], or multiples of the "
                     "economic weight such as 10x (default 0,1x,3x,10x,30x,100x)")  # fmt: skip
+    pp.add_argument("--plain-bound", action="store_true",
+                    help="the bound of the relaxation alone at each weight (faster on long "
+                    "routes, looser, still certified)")  # fmt: skip
     pp.add_argument("--csv", help="write the points (and the bound at each weight) as CSV")
     pp.add_argument("--plot", help="write the figure (PNG, SVG, PDF)")
     pp.add_argument("--report", metavar="FILE.html", help="write a self-contained HTML report")

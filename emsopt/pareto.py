@@ -110,11 +110,13 @@ class Pareto:
         LB(w) [J] at each weight (NaN where the bound could not be computed).
     points : pandas.DataFrame
         One row per run: method, kind ("method" or "baseline"), weight_j_per_pct (NaN for a
-        baseline), status, feasible, energy_J (objective without the wear), battery_wear_pct,
+        baseline), weight_x_economic (the same over the economic weight), status, feasible, energy_J (objective without the wear), battery_wear_pct,
         objective_J (at the run's weight, the baselines at w = 0) and gap_pct (against the
         bound at the run's weight).
     economic_weight : float
         The economic wear weight [J per %] of the problem's battery, for reference.
+    results : dict
+        Every run's Result by (method, weight [J per %]); a baseline's weight is None.
     """
 
     problem: object
@@ -122,6 +124,7 @@ class Pareto:
     bounds_J: np.ndarray
     points: object
     economic_weight: float
+    results: dict = dataclasses.field(default_factory=dict, repr=False)
 
     def frontier(self, wear_pct):
         """The certified frontier F(x) = max_i (LB(w_i) - w_i x) [J]: no feasible policy
@@ -295,7 +298,7 @@ def check_arguments(problem, methods=None, weights=None, baselines=BASELINES,
 
 
 def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress=None,
-           **per_method_options) -> Pareto:  # fmt: skip
+           joint_bound=True, **per_method_options) -> Pareto:  # fmt: skip
     """Every method at several wear weights, with the certified frontier (module doc).
 
     Parameters
@@ -311,6 +314,10 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
         Methods run once (their decisions do not depend on the weight), drawn as points.
     progress : callable, optional
         Called as ``progress(i, n, label, result)`` after each run.
+    joint_bound : bool, default True
+        The bound with the joint envelope (the tightest, the default of
+        ``methods.convex.lower_bound``); False: the relaxation alone, a few times faster on
+        long routes and looser (still certified).
     **per_method_options : dict
         Method name -> its options dict, e.g. ``dp={"grid_points": 2001}``.
 
@@ -340,6 +347,7 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
     total = len(weights) * len(methods) + len(baselines)
     done = [0]
     rows = []
+    results = {}
 
     def record(name, kind, w, result, lb):
         m = result.metrics
@@ -349,9 +357,10 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
         if result.feasible and lb is not None and np.isfinite(lb) and lb != 0:
             gap = (result.objective_J - lb) / abs(lb) * 100.0
         rows.append({"method": name, "kind": kind, "weight_j_per_pct": w,
-                     "status": result.status, "feasible": bool(result.feasible),
+                     "weight_x_economic": w / econ, "status": result.status, "feasible": bool(result.feasible),
                      "energy_J": energy, "battery_wear_pct": wear,
                      "objective_J": result.objective_J, "gap_pct": gap})  # fmt: skip
+        results[(name, None if kind == "baseline" else w)] = result
         done[0] += 1
         if progress is not None:
             label = name if kind == "baseline" else f"{name} w={w / econ:.3g}x"
@@ -361,7 +370,7 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
     for w in weights:
         pw = base if w == 0 else dataclasses.replace(problem, wear_weight_j_per_pct=w)
         try:
-            lb = lower_bound(pw)
+            lb = lower_bound(pw, joint=bool(joint_bound))
         except Exception as exc:  # the frontier keeps the other weights' lines
             import warnings
 
@@ -376,4 +385,4 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
         record(name, "baseline", np.nan, solve(base, name, **per_method_options.get(name, {})),
                lb0)  # fmt: skip
     return Pareto(base, np.asarray(weights, dtype=float), np.asarray(bounds, dtype=float),
-                  pd.DataFrame(rows), econ)  # fmt: skip
+                  pd.DataFrame(rows), econ, results)  # fmt: skip

@@ -186,3 +186,18 @@ def test_swept_values_may_be_toml_arrays_and_inline_tables():
     raw = '0.9,0.7,{max_iter=50, tol=1e-6},[1, 2],"a,b"'
     assert [_parse_value(v) for v in _split_values(raw)] == [
         0.9, 0.7, {"max_iter": 50, "tol": 1e-6}, [1, 2], "a,b"]  # fmt: skip
+
+
+def test_every_subcommands_help_prints(capsys):
+    """argparse formats help strings with %: a bare '%' in one (J per % of capacity) made
+    'emsopt pareto --help' raise a TypeError."""
+    from emsopt.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert {"solve", "compare", "pareto", "sweep", "family"} <= set(sub.choices)
+    for name in sub.choices:
+        with pytest.raises(SystemExit) as exc:
+            main([name, "--help"])
+        assert exc.value.code == 0, name
+        assert "usage: emsopt " + name in capsys.readouterr().out

@@ -135,6 +135,15 @@ def test_the_problems_own_weight_is_ignored_and_the_baselines_run_once(monkeypat
                       ["0", "10x"], baselines=("battery_only",))  # fmt: skip
     assert np.allclose(a.points["objective_J"], b.points["objective_J"], rtol=1e-9)
     assert a.problem.wear_weight_j_per_pct == 0.0
+    # every run's Result is kept; the relaxation alone gives a bound no higher than the joint's
+    w10 = a.weights[1]
+    assert a.results[("convex", w10)].objective_J == pytest.approx(
+        a.points["objective_J"].iloc[1], rel=1e-12)  # fmt: skip
+    assert ("battery_only", None) in a.results
+    assert list(a.points["weight_x_economic"].iloc[:2]) == pytest.approx([0.0, 10.0])
+    plain = emsopt.pareto(worn, ["convex"], ["0", "10x"], baselines=(), joint_bound=False)
+    assert np.all(plain.bounds_J <= a.bounds_J * (1 + 1e-9))
+    assert plain.violations().empty
 
 
 def test_figure_report_and_cli(tmp_path, capsys):
