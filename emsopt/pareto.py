@@ -100,7 +100,7 @@ def parse_weights(values, battery) -> list[float]:
 class Pareto:
     """The energy-wear trade-off of several methods on one problem (see the module doc).
 
-    Attributes
+    Parameters
     ----------
     problem : PowerSplitProblem
         The problem at w = 0 (the others differ only in their wear weight).

@@ -146,7 +146,11 @@ def test_emsopt_family_cli_writes_one_row_per_seed_and_method_and_resumes(tmp_pa
 WEAR_FACTORS = (1.0, 10.0, 100.0)  # times the economic weight of the problem's battery
 
 
-@pytest.mark.parametrize("seed", SEEDS)
+# the first 20 of the subset in the default run, the other 20 marked slow (dp with the wear is
+# about five times slower than without: BENCHMARKS.md, dp)
+@pytest.mark.parametrize(
+    "seed", [*SEEDS[:20], *(pytest.param(s, marks=pytest.mark.slow) for s in SEEDS[20:])]
+)
 def test_the_bound_and_dp_hold_with_the_battery_wear_on_the_family(seed):
     """With the wear in the objective (issue 16) at 1, 10 or 100 times the economic weight
     (drawn per seed): the bound below every feasible result and random plans, and dp at 1001
