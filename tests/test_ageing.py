@@ -196,3 +196,25 @@ def test_aecms_prices_sc_energy_at_the_weighted_cost_of_battery_power():
     assert sc_dual(problem) / plain == pytest.approx(m, rel=0.08)
     assert r.status == "ok"
     assert emsopt.solve(scenario.problem(), "aecms").info["wear_price_factor"] == 1.0
+
+
+def test_the_nlps_wear_is_the_kernels_wear_away_from_its_roundings():
+    """ageing.wear_cost_sym (CasADi, for nlp) against ageing.wear_cost (numba, for dp and the
+    Hamiltonian rules) at currents away from 0 and from the fitted C-rates: the roundings
+    (smoothing 1e-4) move it by less than 1e-6 relative."""
+    import casadi as ca
+
+    from emsopt.ageing import economic_wear_weight, wear_args, wear_cost, wear_cost_sym
+
+    scenario = emsopt.load_scenario("bus-sort2")
+    w = economic_wear_weight(scenario.problem().battery)
+    problem = scenario.with_overrides({"wear_weight_j_per_pct": w}).problem()
+    ib = ca.SX.sym("ib")
+    f = ca.Function("wear", [ib], [wear_cost_sym(ib, 2.0, problem, 1e-4)])
+    args = wear_args(problem)
+    q = problem.battery.capacity_ah
+    for c in (0.2, 1.0, 1.7, 3.0, 5.5, 8.0, 9.5):
+        for sign in (1.0, -1.0):
+            exact = wear_cost(sign * c * q, 2.0, args)
+            assert float(f(sign * c * q)) == pytest.approx(exact, rel=1e-6), (c, sign)
+    assert wear_cost_sym(ib, 2.0, scenario.problem(), 0.1) == 0.0  # no wear weight: no term

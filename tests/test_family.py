@@ -64,25 +64,39 @@ def _run(problem, method, **opts):
         return exc
 
 
+def _with_random_plans(problem, results, rng, scales):
+    """``results`` plus random open-loop plans at the given fractions of the converter's rating,
+    and the feasible ones of all (a method that raised counts as not feasible)."""
+    rated = problem.powertrain.converter.rated_power_w
+    for i, scale in enumerate(scales):
+        plan = emsopt.Plan(rng.uniform(-1, 1, problem.n) * rated * scale)
+        results[f"random plan {i}"] = emsopt.simulate(problem, plan, method=f"random {i}")
+    return {m: r for m, r in results.items() if not isinstance(r, Exception) and r.feasible}
+
+
+def _bound_below(problem, feasible, label=None):
+    """The certified bound, checked below every feasible result (1e-9); None where the
+    relaxation proves the problem infeasible, and then nothing may be feasible."""
+    try:
+        lb = lower_bound(problem)
+    except InfeasibleProblemError:
+        assert not feasible, list(feasible)
+        return None
+    for m, r in feasible.items():
+        assert lb <= r.objective_J + 1e-9 * abs(r.objective_J), (label, m, lb, r.objective_J)
+    return lb
+
+
 @pytest.mark.parametrize("seed", SEEDS)
 def test_the_claims_hold_on_the_family(seed):
     problem = random_problem(seed)
     results = {m: _run(problem, m) for m in ("dp", *HEURISTICS, *OPTIMISERS)}
     rng = np.random.default_rng(seed)
-    rated = problem.powertrain.converter.rated_power_w
-    for i in range(3):
-        plan = emsopt.Plan(rng.uniform(-1, 1, problem.n) * rated * (0.05, 0.3, 1.0)[i])
-        results[f"random plan {i}"] = emsopt.simulate(problem, plan, method=f"random {i}")
-    feasible = {m: r for m, r in results.items() if not isinstance(r, Exception) and r.feasible}
+    feasible = _with_random_plans(problem, results, rng, (0.05, 0.3, 1.0))
     for m, r in feasible.items():  # "ok" means the terminal condition is met
         assert problem.terminal_ok(r.e_sc[-1]), m
-    try:
-        lb = lower_bound(problem)
-    except InfeasibleProblemError:
-        assert not feasible, list(feasible)
+    if _bound_below(problem, feasible) is None:
         return
-    for m, r in feasible.items():
-        assert lb <= r.objective_J + 1e-9 * abs(r.objective_J), (m, lb, r.objective_J)
     from emsopt.methods.convex import bound_status
 
     assert bound_status(problem) == "optimal"  # the issue's "convex status optimal on all"
@@ -165,23 +179,14 @@ def test_the_bound_and_dp_hold_with_the_battery_wear_on_the_family(seed):
     w = factor * economic_wear_weight(base.battery)
     problem = dataclasses.replace(base, wear_weight_j_per_pct=w)
     results = {m: _run(problem, m) for m in ("dp", *HEURISTICS, "convex")}
-    rated = problem.powertrain.converter.rated_power_w
-    for i, scale in enumerate((0.05, 0.3)):
-        plan = emsopt.Plan(rng.uniform(-1, 1, problem.n) * rated * scale)
-        results[f"random plan {i}"] = emsopt.simulate(problem, plan, method=f"random {i}")
-    feasible = {m: r for m, r in results.items() if not isinstance(r, Exception) and r.feasible}
+    feasible = _with_random_plans(problem, results, rng, (0.05, 0.3))
     for r in feasible.values():
         assert r.objective_J == pytest.approx(
             r.metrics["battery_chemical_energy_J"] + w * r.metrics["battery_wear_pct"]
             + problem.current_weight * float(np.dot(r["I_B"] ** 2, problem.stages.dt)),
             rel=1e-9)  # fmt: skip
-    try:
-        lb = lower_bound(problem)
-    except InfeasibleProblemError:
-        assert not feasible, list(feasible)
+    if _bound_below(problem, feasible, factor) is None:
         return
-    for m, r in feasible.items():
-        assert lb <= r.objective_J + 1e-9 * abs(r.objective_J), (factor, m, lb, r.objective_J)
     if "dp" not in feasible:
         assert not feasible, f"dp: {results['dp']}; feasible: {list(feasible)}"
         return
