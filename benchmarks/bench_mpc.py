@@ -2,6 +2,9 @@
 the horizon shrinks (p = 10, 30, 100, 300; target: p = 100 within 2 %), the step time at
 p = 100 with cvxpy's own overhead apart from the solver's (targets: median below 5 ms for the
 cone program with Clarabel, below 2 ms for the QP with OSQP), and what prediction error costs.
+Issue 17 item 2: at p = 100 each variant also runs with engine="cvxpy" (every step through
+cvxpy, the reference) in the same run: the step's ratio, and the closed-loop objectives'
+relative difference (target 1e-6; step targets 0.5 ms for the QP, 2 ms for the cone).
 """
 
 from __future__ import annotations
@@ -19,12 +22,12 @@ def run(problem, lb, **options):
     total = time.perf_counter() - t0
     step = r.info["step_median_s"]  # one solve, cvxpy included
     solver = r.info["solver_median_s"]
-    overhead = r.info["cvxpy_overhead_median_s"]
+    overhead = r.info["overhead_median_s"]
     gap = (r.objective_J - lb) / lb * 100
     opts = ", ".join(f"{k}={v}" for k, v in options.items())
     print(f"   {opts:<52} {r.status:<18} {gap:>8.3f} {step * 1e3:>10.2f} {solver * 1e3:>10.2f} "
           f"{overhead * 1e3:>10.2f} {total:>8.1f}")  # fmt: skip
-    return gap
+    return r
 
 
 def main():
@@ -34,12 +37,19 @@ def main():
     lb = lower_bound(prob)
     print(f"bus-vecto-urban, {prob.n} stages, bound {lb / 3.6e6:.4f} kWh")
     print(f"   {'options':<52} {'status':<18} {'gap [%]':>8} {'step [ms]':>10} "
-          f"{'solver':>10} {'cvxpy':>10} {'total [s]':>8}")  # fmt: skip
-    print("   (step: median wall time of one solve() call; solver: the solver's own reported "
-          "time; cvxpy: the time cvxpy spent applying the Parameters)")  # fmt: skip
-    for p in (10, 30, 100, 300):
+          f"{'solver':>10} {'overhead':>10} {'total [s]':>8}")  # fmt: skip
+    print("   (step: median wall time of one program's solve, the data's update included; "
+          "solver: the solver's own solve call (engine cvxpy: the time the solver reports); "
+          "overhead: the rest (engine cvxpy: cvxpy's compilation_time))")  # fmt: skip
+    for p in (10, 30):
         run(prob, lb, horizon=p, variant="cone")
-    run(prob, lb, horizon=100, variant="qp")
+    for variant in ("cone", "qp"):
+        ref = run(prob, lb, horizon=100, variant=variant, engine="cvxpy")
+        new = run(prob, lb, horizon=100, variant=variant)
+        print(f"   -> {variant}: the direct engine's step is {ref.info['step_median_s'] / new.info['step_median_s']:.2f}"
+              f" times faster than cvxpy's; objectives differ by "
+              f"{abs(new.objective_J / ref.objective_J - 1):.1e} relative")  # fmt: skip
+    run(prob, lb, horizon=300, variant="cone")
     for prediction, err in (("noise", 0.1), ("noise", 0.3), ("scale", 0.1), ("scale", -0.1)):
         run(prob, lb, horizon=100, variant="cone", prediction=prediction, prediction_error=err)
 

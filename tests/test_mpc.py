@@ -23,7 +23,27 @@ def test_mpc_is_feasible_above_the_bound_and_ends_at_target(lap, variant):
     assert lap.terminal_ok(r.e_sc[-1])
     assert r.info["solver"] == {"cone": "CLARABEL", "qp": "OSQP"}[variant]
     assert r.info["solver_median_s"] > 0 and r.info["step_median_s"] > 0
-    assert 0 < r.info["cvxpy_overhead_median_s"] < r.info["step_median_s"]
+    assert 0 < r.info["overhead_median_s"] < r.info["step_median_s"]
+    assert r.info["engine"] == "direct"
+
+
+@pytest.mark.parametrize("variant", ["cone", "qp"])
+def test_the_direct_engine_decides_as_cvxpy_does(variant):
+    """Issue 17 item 2: the solver's data updated in place (engine="direct") against every
+    step through cvxpy: the same closed-loop objective to 1e-6 relative and the same SC
+    trajectory, on a lap whose long horizon runs past the route's end (padded stages) and
+    whose terminal target cannot be met from some stages (the second, relaxed solve)."""
+    import numpy as np
+
+    lap = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    runs = {e: emsopt.solve(lap, "mpc", horizon=30, variant=variant, engine=e)
+            for e in ("direct", "cvxpy")}  # fmt: skip
+    a, b = runs["direct"], runs["cvxpy"]
+    assert a.info["engine"] == "direct" and b.info["engine"] == "cvxpy"
+    assert a.status == b.status == "ok"
+    assert a.objective_J == pytest.approx(b.objective_J, rel=1e-6)
+    scale = lap.supercapacitor.energy_max_j
+    assert np.max(np.abs(a.e_sc - b.e_sc)) <= 1e-4 * scale
 
 
 def test_a_longer_horizon_does_not_cost_more_and_prediction_error_does(lap):
@@ -45,6 +65,7 @@ def test_a_longer_horizon_does_not_cost_more_and_prediction_error_does(lap):
         ({"prediction": "oracle"}, "prediction"),
         ({"prediction_error": 5.0}, "prediction_error"),
         ({"seed": -1}, "seed"),
+        ({"engine": "fast"}, "engine"),
     ],
 )
 def test_bad_mpc_options(lap, options, match):

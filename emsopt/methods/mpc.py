@@ -39,10 +39,18 @@ from ..policy import Policy
 from ..progress import Progress, resolve
 from . import register
 from ._heuristic import internal_power_request
+from .compiled import CompiledProgram, NotCompilable
 from .convex import E0, P0, Relaxation, battery_kappa
 from .convex.relaxation import wear_power
 
 VARIANTS = {"cone": "CLARABEL", "qp": "OSQP"}
+# the solvers' settings, the same through cvxpy and the direct engine
+SETTINGS = {
+    "OSQP": {"warm_start": True, "eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 20000,
+             "polishing": False},
+    "CLARABEL": {},
+}  # fmt: skip
+ENGINES = ("direct", "cvxpy")
 PAD_DT_S = 1e-6  # duration of the stages that pad a horizon beyond the route's end [s]
 PREDICTIONS = ("exact", "noise", "scale")
 
@@ -136,9 +144,10 @@ class MPCPolicy(Policy):
     """Receding-horizon convex MPC (see the module doc)."""
 
     def __init__(self, horizon, variant, prediction, prediction_error, seed, program_stages,
-                 progress=False):  # fmt: skip
+                 progress=False, engine="direct"):  # fmt: skip
         super().__init__()
         self.horizon, self.variant, self.progress = horizon, variant, progress
+        self.engine = engine
         self.m = min(horizon, program_stages)  # stages of the program
         self.prediction, self.prediction_error, self.seed = prediction, prediction_error, seed
 
@@ -167,59 +176,84 @@ class MPCPolicy(Policy):
             self.prog = Relaxation(problem, self.m, parametric=True)
         else:
             self.prog = QPApproximation(problem, self.m)
-        self.build_s = time.perf_counter() - t0
         self.solver = VARIANTS[self.variant]
-        self.step_s, self.solver_s, self.cvxpy_s, self.relaxed = [], [], [], 0
+        self.compiled = None
+        if self.engine == "direct":
+            # the program's data read off cvxpy once; each step updates the solver in place
+            self.prog.set_data(*self._data(0, problem.e_sc_initial, problem.soc_batt_initial))
+            try:
+                self.compiled = CompiledProgram(self.prog.cp_problem, self.solver,
+                                                SETTINGS[self.solver], reuse=True)  # fmt: skip
+            except NotCompilable as exc:
+                warnings.warn(f"mpc: engine='direct' is not available here ({exc}); every "
+                              "step goes through cvxpy", RuntimeWarning, stacklevel=2)  # fmt: skip
+        self.build_s = time.perf_counter() - t0
+        self.step_s, self.solver_s, self.overhead_s, self.relaxed = [], [], [], 0
         self.inaccurate = []  # stages whose program the solver solved to reduced accuracy
         self.plant = problem.plant
         self.info = {"horizon": p, "program_stages": self.m, "variant": self.variant,
-                     "solver": self.solver, "prediction": self.prediction}  # fmt: skip
+                     "solver": self.solver, "prediction": self.prediction,
+                     "engine": "direct" if self.compiled is not None else "cvxpy"}  # fmt: skip
+
+    def _data(self, k, e_sc, soc_batt):
+        """The program's data at stage k from the measured state: the horizon's predicted
+        demand (the present stage's measured), brake capacity and durations, aggregated into
+        the program's blocks; the SC energy, the terminal target, kappa at the battery SoC."""
+        sl = slice(k, k + self.horizon)
+        pred = self.pred[sl].copy()
+        pred[0] = self.problem.stages.P_D[k]  # the present demand is measured
+        bat = self.problem.battery
+        kappa = float(bat.resistance(soc_batt) / bat.ocv(soc_batt) ** 2)
+        p_d, cap, dt = aggregate(self.groups, pred, self.cap[sl], self.dt[sl])
+        return p_d, cap, dt, e_sc, self.e_term, kappa
 
     def _solve(self):
         import cvxpy as cp
 
         t0 = time.perf_counter()
+        if self.compiled is not None:
+            status = self.compiled.solve()
+            self.step_s.append(time.perf_counter() - t0)
+            self.solver_s.append(self.compiled.solver_s)
+            self.overhead_s.append(self.step_s[-1] - self.compiled.solver_s)
+            return status
         try:
             # cvxpy's per-solve "Solution may be inaccurate" warning is replaced by the count
             # in the result's info and one warning at the route's end (decide)
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-                if self.solver == "OSQP":
-                    self.prog.cp_problem.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-4,
-                                               eps_rel=1e-4, max_iter=20000,
-                                               polishing=False)  # fmt: skip
-                else:
-                    self.prog.cp_problem.solve(solver=cp.CLARABEL)
+                self.prog.cp_problem.solve(solver=self.solver, **SETTINGS[self.solver])
         except cp.error.SolverError as exc:
             raise SolverError(f"mpc: solver {self.solver} failed: {exc}") from None
         self.step_s.append(time.perf_counter() - t0)
         self.solver_s.append(self.prog.cp_problem.solver_stats.solve_time or 0.0)
-        self.cvxpy_s.append(self.prog.cp_problem.compilation_time or 0.0)
+        # cvxpy's own part: applying the Parameters to the compiled program
+        self.overhead_s.append(self.prog.cp_problem.compilation_time or 0.0)
         return self.prog.cp_problem.status
 
+    def _e_next(self) -> float:
+        """The planned SC energy at the end of the present stage [J]."""
+        if self.compiled is not None:
+            return float(self.compiled.value(self.prog.e)[1]) * E0
+        return float(self.prog.e.value[1]) * E0
+
     def _report(self):
-        # step: one solve() call; solver: the solver's own reported time; cvxpy: the time
-        # cvxpy spent applying the Parameters to the compiled program (its compilation_time)
+        # step: one solve (the data's update included); solver: the solver's solve call
+        # (engine cvxpy: the time the solver reports); overhead: the direct engine's data
+        # product and the solver's update, or cvxpy's compilation_time
         self.info.update(
             relaxed_horizons=self.relaxed, build_s=self.build_s, solves=len(self.step_s),
             step_median_s=float(np.median(self.step_s)),
             solver_median_s=float(np.median(self.solver_s)),
-            cvxpy_overhead_median_s=float(np.median(self.cvxpy_s)),
+            overhead_median_s=float(np.median(self.overhead_s)),
             inaccurate_solves=len(self.inaccurate),
             first_inaccurate_stage=self.inaccurate[0] if self.inaccurate else None,
         )  # fmt: skip
 
     def decide(self, k, state) -> float:
-        problem, p = self.problem, self.horizon
-        st = problem.stages
-        bat = problem.battery
+        st = self.problem.stages
         self.bar.update(k + 1)
-        sl = slice(k, k + p)
-        pred = self.pred[sl].copy()
-        pred[0] = st.P_D[k]  # the present demand is measured
-        kappa = float(bat.resistance(state.soc_batt) / bat.ocv(state.soc_batt) ** 2)
-        p_d, cap, dt = aggregate(self.groups, pred, self.cap[sl], self.dt[sl])
-        self.prog.set_data(p_d, cap, dt, state.e_sc, self.e_term, kappa)
+        self.prog.set_data(*self._data(k, state.e_sc, state.soc_batt))
         status = self._solve()
         if status not in ("optimal", "optimal_inaccurate"):
             # the terminal target cannot be reached within the horizon: drop it for this stage
@@ -234,7 +268,7 @@ class MPCPolicy(Policy):
                 )
         if status == "optimal_inaccurate":
             self.inaccurate.append(k)
-        e_next = float(self.prog.e.value[1]) * E0
+        e_next = self._e_next()
         if k == st.n - 1:  # the last stage: the terminal condition, not the solver's tolerance
             e_next = max(e_next, self.e_term)
         self._report()
@@ -250,7 +284,7 @@ class MPCPolicy(Policy):
 
 
 def build(problem, *, horizon, variant, prediction, prediction_error, seed,
-          program_stages, progress) -> MPCPolicy:  # fmt: skip
+          program_stages, progress, engine) -> MPCPolicy:  # fmt: skip
     if variant not in VARIANTS:
         raise InvalidParameterError(
             f"mpc: variant={variant!r}; valid: 'cone' (the relaxation, Clarabel) or 'qp' "
@@ -259,6 +293,11 @@ def build(problem, *, horizon, variant, prediction, prediction_error, seed,
     if prediction not in PREDICTIONS:
         raise InvalidParameterError(
             f"mpc: prediction={prediction!r}; valid: {', '.join(PREDICTIONS)}"
+        )
+    if engine not in ENGINES:
+        raise InvalidParameterError(
+            f"mpc: engine={engine!r}; valid: 'direct' (the solver's data updated in place) or "
+            "'cvxpy' (every step through cvxpy)"
         )
     from ..limits import MAX_STAGES
 
@@ -271,7 +310,7 @@ def build(problem, *, horizon, variant, prediction, prediction_error, seed,
         integer("mpc: horizon", horizon, minimum=1, maximum=MAX_STAGES), variant, prediction,
         fraction("mpc: prediction_error", prediction_error, low=-0.9, high=1.0),
         integer("mpc: seed", seed, minimum=0),
-        integer("mpc: program_stages", program_stages, minimum=2), progress,
+        integer("mpc: program_stages", program_stages, minimum=2), progress, engine,
     )  # fmt: skip
 
 
@@ -302,6 +341,12 @@ register(
         "progress": (
             "auto",
             "the stages on stderr: 'auto' where stderr is a terminal, true, false",
+        ),
+        "engine": (
+            "direct",
+            "'direct': the program's solver data read off cvxpy once and updated in place "
+            "each step (emsopt/methods/compiled.py); 'cvxpy': every step through cvxpy (the "
+            "reference; same decisions)",
         ),
     },  # fmt: skip
     formulation="mpc.md",
