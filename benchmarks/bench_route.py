@@ -1,5 +1,6 @@
 """The route model at scale (issue 17, item 3): reading a 1e6-sample time-based CSV (1 s for
-11.6 days of stop-and-go) and building position stages on it, with their peak memory.
+11.6 days of stop-and-go) and building position stages on it, with their peak memory; reading
+a GPX track of 200,000 timed points (about 20 MB) with the streamed reader.
 
 Targets: the CSV read in <= 5 s, position stages on it in <= 30 s and <= 2 GiB. Prints the
 times (best of three after a warm-up: numba's cache and pandas' import excluded) and the peak
@@ -57,6 +58,34 @@ def main():
     tracemalloc.stop()
     print(f"position stages (20 m): {st.n} stages in {secs:.2f} s, peak {peak / 2**30:.3f} GiB "
           "(targets <= 30 s, <= 2 GiB)")  # fmt: skip
+    gpx_track(200_000)
+
+
+def gpx_track(n):
+    """A timed GPX track of n points, 1 s apart, a standstill of 30 s every 600 points."""
+    import datetime as dt
+
+    rng = np.random.default_rng(0)
+    lat = 48.0 + np.cumsum(rng.uniform(0.0, 1e-4, n))
+    lon = 2.0 + np.cumsum(rng.uniform(-5e-5, 1e-4, n))
+    ele = 100.0 + np.cumsum(rng.normal(0.0, 0.05, n))
+    t = np.cumsum(np.where(np.arange(n) % 600 == 0, 30.0, 1.0))
+    t0 = dt.datetime(2024, 5, 1, 8, 0, 0)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "long.gpx"
+        with open(path, "w") as f:
+            f.write('<?xml version="1.0" encoding="UTF-8"?>\n<gpx version="1.1" creator="b" '
+                    'xmlns="http://www.topografix.com/GPX/1/1"><trk><trkseg>\n')  # fmt: skip
+            for i in range(n):
+                stamp = (t0 + dt.timedelta(seconds=float(t[i]))).isoformat()
+                f.write(f'<trkpt lat="{lat[i]:.7f}" lon="{lon[i]:.7f}"><ele>{ele[i]:.2f}</ele>'
+                        f"<time>{stamp}Z</time></trkpt>\n")  # fmt: skip
+            f.write("</trkseg></trk></gpx>\n")
+        mb = path.stat().st_size / 1e6
+        emsopt.read_gpx(path)  # warm-up
+        secs, route = best_of(lambda: emsopt.read_gpx(path))
+    print(f"read_gpx: {n} points ({mb:.1f} MB): {secs:.2f} s -> {route.s_m.size} knots, "
+          f"{route.stop_s_m.size} stops, {route.length_m / 1000:.0f} km")  # fmt: skip
 
 
 if __name__ == "__main__":

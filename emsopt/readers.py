@@ -534,34 +534,16 @@ def read_gpx(
         window that would resample the route to more than ``limits.MAX_ROUTE_POINTS``
         points.
     """
-    import gpxpy
-    import gpxpy.gpx
-
     path = _path(path, "GPX route")
     label = name or path.stem
     try:
-        gpx = gpxpy.parse(read_text(path, "GPX route"))
+        text = read_text(path, "GPX route")
     except EmsoptError:
         raise
     except OSError as exc:
         raise InvalidRouteError(f"cannot read GPX '{path}': {exc.strerror}") from None
-    except Exception as exc:  # gpxpy raises several types for malformed XML
-        first = (str(exc).splitlines() or [type(exc).__name__])[0][:200]
-        raise InvalidRouteError(f"{path}: malformed GPX ({first})") from None
-    pts = [p for trk in gpx.tracks for seg in trk.segments for p in seg.points]
-    if not pts:
-        pts = [p for rte in gpx.routes for p in rte.points]
-    if len(pts) < 2:
-        raise InvalidRouteError(f"{path}: {len(pts)} point(s); a GPX route needs at least 2")
-    missing = [i for i, p in enumerate(pts) if p.elevation is None]
-    if missing:
-        raise InvalidRouteError(
-            f"{path}: point {missing[0]} has no elevation (<ele>); emsopt needs the elevation "
-            "of every point to compute the grade"
-        )
-    lat = np.array([p.latitude for p in pts], float)
-    lon = np.array([p.longitude for p in pts], float)
-    ele = np.array([p.elevation for p in pts], float)
+    lat, lon, ele, times, speeds = _gpx_points(text, path)
+    del text
     for what, values, lo, hi, unit in (("latitude", lat, -90.0, 90.0, "degrees"),
                                        ("longitude", lon, -180.0, 180.0, "degrees"),
                                        ("elevation (<ele>)", ele, -500.0, 9000.0, "m")):  # fmt: skip
@@ -574,10 +556,8 @@ def read_gpx(
         )
     z = smooth_elevation(x, ele, smoothing_m)
     source = f"GPX {path}"
-    times = [p.time for p in pts]
-    speeds = [getattr(p, "speed", None) for p in pts]  # route points (<rte>) have none
-    if all(t is not None for t in times):
-        t = np.array([(tt - times[0]).total_seconds() for tt in times])
+    if times is not None:
+        t = times
         if (
             isinstance(stop_speed_mps, bool)
             or not isinstance(stop_speed_mps, (int, float))
@@ -585,9 +565,9 @@ def read_gpx(
         ):
             raise InvalidRouteError(f"stop_speed_mps: got {stop_speed_mps!r}; valid is 0 to 10 m/s")
         return _gpx_timed(x, z, t, stop_speed_mps, label, source, lat, lon, path)
-    if all(s is not None for s in speeds):
+    if speeds is not None:
         keep = np.concatenate([[True], dx > 0])
-        v = np.array(speeds, float)[keep]
+        v = speeds[keep]
         xs, zs = x[keep], z[keep]
         s = _along_road(xs, zs)
         return _with_track(from_profile(s, v, elevation_m=zs, name=label, source=source), lat, lon)
@@ -607,6 +587,108 @@ def read_gpx(
     s = _along_road(xs, zs)
     v = np.full(s.size, cruise_speed_kmh / 3.6)
     return _with_track(from_profile(s, v, elevation_m=zs, name=label, source=source), lat, lon)
+
+
+GPX_CHUNK_CHARS = 1 << 20  # the GPX text is fed to the XML parser in pieces of this size
+
+
+def _gpx_points(text: str, path):
+    """The points of a GPX document, streamed (xml.etree's pull parser, each point's element
+    cleared once read): those of its tracks (every segment, in order), else of its routes. Returns arrays
+    (lat, lon, ele) and, where every point has one, the times [s after the first point] and
+    the ``<speed>`` [m/s] (GPX 1.0), else None for each. Errors name the point."""
+    import xml.etree.ElementTree as ET
+
+    parser = ET.XMLPullParser(events=("end",))
+    cols = ([], [])  # track points, route points: (lat, lon, ele, time, speed) strings
+    kind_of = {}  # tag -> 0 (trkpt), 1 (rtept) or None, whatever the namespace
+    name_of = {}  # a child's tag -> its local name
+
+    def kind(tag):
+        if tag not in kind_of:
+            kind_of[tag] = {"trkpt": 0, "rtept": 1}.get(tag.rsplit("}", 1)[-1])
+        return kind_of[tag]
+
+    def local(tag):
+        if tag not in name_of:
+            name_of[tag] = tag.rsplit("}", 1)[-1]
+        return name_of[tag]
+
+    def read(events):
+        for _, el in events:
+            k = kind(el.tag)
+            if k is None:
+                continue
+            child = {local(c.tag): c.text for c in el}
+            cols[k].append((el.get("lat"), el.get("lon"), child.get("ele"),
+                            child.get("time"), child.get("speed")))  # fmt: skip
+            el.clear()  # the point is read: its element keeps nothing
+
+    try:
+        for i in range(0, len(text), GPX_CHUNK_CHARS):
+            parser.feed(text[i : i + GPX_CHUNK_CHARS])
+            read(parser.read_events())
+        parser.close()
+        read(parser.read_events())
+    except ET.ParseError as exc:
+        raise InvalidRouteError(f"{path}: malformed GPX ({exc})") from None
+    rows = cols[0] or cols[1]
+    if len(rows) < 2:
+        raise InvalidRouteError(f"{path}: {len(rows)} point(s); a GPX route needs at least 2")
+    lat_s, lon_s, ele_s, time_s, speed_s = zip(*rows)
+    del rows
+
+    def numbers(values, what):
+        try:
+            return np.array(values, dtype=float)
+        except (TypeError, ValueError):
+            for i, v in enumerate(values):
+                try:
+                    float(v)
+                except (TypeError, ValueError):
+                    raise InvalidRouteError(
+                        f"{path}: {what} of point {i} is {v!r}, not a number"
+                    ) from None
+            raise
+
+    for what, values in (("lat", lat_s), ("lon", lon_s)):
+        if None in values:
+            raise InvalidRouteError(
+                f"{path}: point {values.index(None)} has no '{what}' attribute; a GPX point "
+                "needs lat and lon"
+            )
+    if None in ele_s:
+        raise InvalidRouteError(
+            f"{path}: point {ele_s.index(None)} has no elevation (<ele>); emsopt needs the "
+            "elevation of every point to compute the grade"
+        )
+    lat, lon, ele = (
+        numbers(lat_s, "latitude"),
+        numbers(lon_s, "longitude"),
+        numbers(ele_s, "elevation (<ele>)"),
+    )
+    times = None
+    if None not in time_s:
+        import pandas as pd
+
+        try:
+            stamps = pd.to_datetime(pd.Series(time_s, dtype=object).str.strip(), utc=True,
+                                    format="ISO8601")  # fmt: skip
+        except (ValueError, TypeError):
+            for i, v in enumerate(time_s):
+                try:
+                    pd.to_datetime(v.strip(), utc=True, format="ISO8601")
+                except (ValueError, TypeError):
+                    raise InvalidRouteError(
+                        f"{path}: time of point {i} is {v!r}; valid is an ISO 8601 time "
+                        "(2024-05-01T08:00:00Z)"
+                    ) from None
+            raise
+        times = (stamps - stamps.iloc[0]).dt.total_seconds().to_numpy(dtype=float)
+    speeds = None
+    if None not in speed_s:
+        speeds = numbers(speed_s, "speed (<speed>)")
+    return lat, lon, ele, times, speeds
 
 
 def _with_track(route: Route, lat, lon) -> Route:
@@ -639,45 +721,30 @@ def _gpx_timed(x, z, t, stop_speed, label, source, lat, lon, path) -> Route:
     moving = dx / dt >= stop_speed
     if not moving.any():
         raise InvalidRouteError(f"{path}: the track never moves faster than {stop_speed} m/s")
-    # Knot positions: horizontal distance with standstill legs removed.
-    xs = [0.0]
-    zs = [z[0]]
-    leg_speed = []
-    stops = {}
-    for i in range(dx.size):
-        if moving[i]:
-            xs.append(xs[-1] + dx[i])
-            zs.append(z[i + 1])
-            leg_speed.append(dx[i] / dt[i])
-        else:
-            stops[len(xs) - 1] = stops.get(len(xs) - 1, 0.0) + dt[i]
-    xs, zs, w = np.array(xs), np.array(zs), np.array(leg_speed)
+    # Knot positions: horizontal distance with standstill legs removed; a standstill leg's
+    # time is a dwell at the knot it starts from (the number of moving legs before it)
+    xs = np.concatenate(([0.0], np.cumsum(dx[moving])))
+    zs = np.concatenate(([z[0]], z[1:][moving]))
+    w = dx[moving] / dt[moving]
+    n = xs.size
+    knot = np.cumsum(moving)  # a standstill leg i starts from knot cumsum(moving)[i]
+    dwell = np.bincount(knot[~moving], weights=dt[~moving], minlength=n)  # in leg order
+    stopped = np.zeros(n, dtype=bool)
+    stopped[knot[~moving]] = True
     s = _along_road(xs, zs)
     w = w * np.diff(s) / np.diff(xs)  # leg speed along the road
-    n = s.size
-    v = np.zeros(n)
-    for k in range(n):
-        if k in stops:
-            continue  # standstill: 0
-        left = w[k - 1] if k > 0 else None
-        right = w[k] if k < n - 1 else None
-        v[k] = np.mean([x_ for x_ in (left, right) if x_ is not None])
+    # a knot's speed: the mean of its legs' speeds (one at the ends), 0 at a standstill
+    v = np.empty(n)
+    v[0], v[-1] = w[0], w[-1]
+    v[1:-1] = (w[:-1] + w[1:]) / 2
+    v[stopped] = 0.0
     # a moving leg between two zero-speed knots: triangle profile with the same mean speed
-    s_out, v_out, z_out = [s[0]], [v[0]], [zs[0]]
-    for k in range(n - 1):
-        if v[k] == 0 and v[k + 1] == 0:
-            s_out.append(0.5 * (s[k] + s[k + 1]))
-            v_out.append(2.0 * w[k])
-            z_out.append(0.5 * (zs[k] + zs[k + 1]))
-        s_out.append(s[k + 1])
-        v_out.append(v[k + 1])
-        z_out.append(zs[k + 1])
-    stop_s = np.array([s[k] for k in sorted(stops)])
-    stop_dwell = np.array([stops[k] for k in sorted(stops)])
-    route = Route(
-        np.array(s_out), np.array(v_out), np.array(z_out), stop_s, stop_dwell,
-        name=label, source=source,
-    )  # fmt: skip
+    tri = np.flatnonzero((v[:-1] == 0) & (v[1:] == 0))
+    s_out = np.insert(s, tri + 1, 0.5 * (s[tri] + s[tri + 1]))
+    v_out = np.insert(v, tri + 1, 2.0 * w[tri])
+    z_out = np.insert(zs, tri + 1, 0.5 * (zs[tri] + zs[tri + 1]))
+    stop_s, stop_dwell = s[stopped], dwell[stopped]
+    route = Route(s_out, v_out, z_out, stop_s, stop_dwell, name=label, source=source)
     return _with_track(route, lat, lon)
 
 

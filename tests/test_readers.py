@@ -171,3 +171,63 @@ def test_the_fast_csv_reader_reads_what_the_exact_reader_reads(tmp_path):
     short.write_text("time_s,speed_mps\n0,1\n1\n2,2\n")
     with pytest.raises(emsopt.InvalidRouteError, match="row 3 has 1 fields"):
         emsopt.read_csv(short)
+
+
+def _timed_track(stamps, ns='xmlns="http://www.topografix.com/GPX/1/1"', extra=""):
+    """A track north along a meridian, 0.0002 deg (about 22 m) a leg, the third leg standing."""
+    lats = [48.85, 48.8502, 48.8504, 48.8504, 48.8506, 48.8508][: len(stamps)]
+    pts = "".join(
+        f'<trkpt lat="{lat}" lon="2.35"><ele>30</ele><time>{t}</time>{extra}</trkpt>'
+        for lat, t in zip(lats, stamps)
+    )
+    return f'<?xml version="1.0"?><gpx version="1.1" {ns}><trk><trkseg>{pts}</trkseg></trk></gpx>'
+
+
+def test_gpx_times_with_offsets_and_fractions_and_any_namespace(tmp_path):
+    """The streamed reader (issue 17 item 3): ISO 8601 times in any offset and with fractions
+    of a second. The standstill leg (points 2 to 3) lasts 12.5 s across a change of offset
+    (10:00:05.5+02:00 is 08:00:05.5Z), so the route's dwell is 12.5 s; the namespace (GPX 1.1,
+    1.0 or none) does not matter."""
+    stamps = ["2024-05-01T08:00:00Z", "2024-05-01T08:00:02.5Z", "2024-05-01T10:00:05.5+02:00",
+              "2024-05-01T08:00:18Z", "2024-05-01T08:00:19.5Z", "2024-05-01T08:00:20.5Z"]  # fmt: skip
+    for ns in ('xmlns="http://www.topografix.com/GPX/1/1"',
+               'xmlns="http://www.topografix.com/GPX/1/0"', ""):  # fmt: skip
+        f = tmp_path / "t.gpx"
+        f.write_text(_timed_track(stamps, ns))
+        r = emsopt.read_gpx(f, smoothing_m=0)
+        assert r.dwell_time_s == pytest.approx(12.5, abs=1e-9)
+        assert r.length_m == pytest.approx(4 * 22.24, rel=1e-2)  # four moving legs
+        assert r.stop_s_m.size == 1
+
+
+def test_gpx_route_points_with_speeds_and_what_is_not_a_speed(tmp_path):
+    """GPX 1.0 route points (<rtept>, read where there is no track) with a <speed> [m/s] each;
+    a comment and an extension's own <speed> inside a point are not the point's speed."""
+    pts = "".join(
+        f'<rtept lat="{48.85 + 0.001 * i}" lon="2.35"><ele>30</ele><!-- <speed>99</speed> -->'
+        f"<speed>{v}</speed><extensions><x:speed xmlns:x='urn:x'>77</x:speed></extensions>"
+        "</rtept>"
+        for i, v in enumerate([5.0, 10.0, 10.0, 5.0])
+    )
+    f = tmp_path / "r.gpx"
+    f.write_text(
+        f'<gpx version="1.0" xmlns="http://www.topografix.com/GPX/1/0"><rte>{pts}</rte></gpx>'
+    )
+    r = emsopt.read_gpx(f, smoothing_m=0)
+    assert r.v_mps.max() == pytest.approx(10.0) and r.v_mps.min() == pytest.approx(5.0)
+    # three legs of about 111 m at the mean of their ends' speeds (trapezoid in distance)
+    assert r.length_m == pytest.approx(333.6, rel=1e-2)
+
+
+@pytest.mark.parametrize("point, match", [
+    ('<trkpt lon="2.35"><ele>1</ele></trkpt>', "point 1 has no 'lat'"),
+    ('<trkpt lat="x48" lon="2.35"><ele>1</ele></trkpt>', "latitude of point 1 is 'x48'"),
+    ('<trkpt lat="48.9" lon="2.35"><ele>1</ele><time>yesterday</time></trkpt>',
+     "time of point 1 is 'yesterday'"),
+])  # fmt: skip
+def test_gpx_points_that_cannot_be_read_are_named(tmp_path, point, match):
+    first = '<trkpt lat="48.85" lon="2.35"><ele>1</ele><time>2024-05-01T08:00:00Z</time></trkpt>'
+    f = tmp_path / "b.gpx"
+    f.write_text(_gpx([first, point]))
+    with pytest.raises(InvalidRouteError, match=match):
+        emsopt.read_gpx(f, cruise_speed_kmh=30)
