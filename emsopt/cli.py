@@ -253,6 +253,58 @@ def cmd_family(args):
     return 0
 
 
+def cmd_bound(args):
+    import time
+
+    from .methods.convex import bound_status, lower_bound
+
+    if args.blocks is None and (args.workers != 2 or args.scheduler or args.overlap is not None):
+        raise InvalidParameterError(
+            "bound: --workers, --scheduler and --overlap apply to the bound by blocks; give "
+            "--blocks N as well"
+        )
+    if args.blocks is not None and args.plain:
+        raise InvalidParameterError("bound: --plain is the monolithic relaxation alone; the "
+                                    "bound by blocks takes the joint envelope")  # fmt: skip
+    problem = _problem(args)
+    _check_output(args.json, "--json")
+    print(problem.describe())
+    t0 = time.perf_counter()
+    out = {"scenario": problem.name, "stages": problem.n}
+    if args.blocks is None:
+        value = lower_bound(problem, joint=not args.plain)
+        status = bound_status(problem, joint=not args.plain)
+        how = "the relaxation alone" if args.plain else "the joint envelope on the SoC band"
+        print(f"bound: {value / 3.6e6:.6f} kWh ({how}; {status}) in "
+              f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
+        out.update(bound_J=value, status=status, method="monolithic", plain=bool(args.plain))
+    else:
+        import numpy as np
+
+        from .cluster import dask_client
+        from .methods.convex.blocks import DEFAULT_OVERLAP_STAGES, block_bound
+
+        overlap = DEFAULT_OVERLAP_STAGES if args.overlap is None else args.overlap
+        with dask_client(args.scheduler, args.workers, "bound") as client:
+            b = block_bound(problem, block_stages=args.blocks, overlap_stages=overlap,
+                            client=client)  # fmt: skip
+        where = args.scheduler or f"{args.workers} local workers"
+        print(f"bound: {b.value_J / 3.6e6:.6f} kWh by {b.cuts.size + 1} blocks of at most "
+              f"{args.blocks} stages on {where} in {time.perf_counter() - t0:.1f} s "
+              f"(upper bound {b.upper_bound_J / 3.6e6:.6f} kWh; SC energy's price at the cuts "
+              f"{np.min(b.prices, initial=0):.4f} to {np.max(b.prices, initial=0):.4f} J/J)")  # fmt: skip
+        out.update(bound_J=b.value_J, status=",".join(sorted(set(b.statuses))),
+                   method="blocks", blocks=b.cuts.size + 1, cuts=b.cuts.tolist(),
+                   prices=b.prices.tolist(), z_prices=b.z_prices.tolist(),
+                   upper_bound_J=b.upper_bound_J, seconds=b.seconds)  # fmt: skip
+    out["seconds_total"] = time.perf_counter() - t0
+    if args.json:
+        import json
+
+        _make_folder(args.json).write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
 def cmd_sweep(args):
     from .sweep import sweep
 
@@ -424,6 +476,26 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--plot", help="write the figure (PNG, SVG, PDF)")
     pp.add_argument("--report", metavar="FILE.html", help="write a self-contained HTML report")
     pp.set_defaults(func=cmd_pareto)
+
+    pb = sub.add_parser("bound", help="the certified lower bound of a scenario: monolithic, or "
+                        "by blocks on Dask for long routes")  # fmt: skip
+    pb.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                    help=f"bundled scenario name or TOML path (default {DEFAULT_SCENARIO})")  # fmt: skip
+    pb.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="override a scenario value, e.g. --set route.laps=70")  # fmt: skip
+    pb.add_argument("--plain", action="store_true",
+                    help="the relaxation alone (faster, looser, still certified)")  # fmt: skip
+    pb.add_argument("--blocks", type=int, metavar="N",
+                    help="the bound by blocks of at most N stages, their SC energy priced at "
+                    "the cuts (formulations/convex.md 3b), run on Dask")  # fmt: skip
+    pb.add_argument("--overlap", type=int, metavar="N",
+                    help="stages beyond each block of the programs that price its cuts "
+                    "(default 300)")  # fmt: skip
+    pb.add_argument("--workers", type=int, default=2, help="local cluster processes (default 2)")
+    pb.add_argument("--scheduler", metavar="ADDRESS",
+                    help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")  # fmt: skip
+    pb.add_argument("--json", help="write the bound and how it was made as JSON")
+    pb.set_defaults(func=cmd_bound)
 
     pw = sub.add_parser("sweep", help="run a grid of scenarios x methods x parameters on Dask")
     pw.add_argument("--scenarios", default="bus-vecto-urban",

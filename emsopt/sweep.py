@@ -698,73 +698,49 @@ def run_cells(cells, *, out, scheduler=None, workers: int = 2, threads_per_worke
 
 
 def _run_on_dask(cells, table, scheduler, workers, threads, bound, bar):
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import as_completed
 
-    cluster = None
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise InvalidParameterError(
-                f"sweep: cannot reach the Dask scheduler at '{scheduler}' ({exc})"
-            ) from None
-    else:
-        # on loopback only: the scheduler, the workers and the scheduler's HTTP routes (health,
-        # metrics; no dashboard) on a free port of 127.0.0.1, never 8787 on every interface
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None, silence_logs=50,
-                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})  # fmt: skip
-        client = Client(cluster)
-    try:
-        # each problem's bound once, as a task of its own ahead of the cells (a worker that
-        # computed it per cell would repeat it on every worker its cells land on); a cell's
-        # row waits for its problem's bound only if it finishes first
-        keys = dict.fromkeys((c.scenario, c.overrides) for c in cells) if bound else {}
-        bounds_of = {client.submit(problem_bound, *k, priority=10, pure=False): k for k in keys}
-        futures = {client.submit(run_cell, c, False, threads, key=f"cell-{c.cell_id}"): c
-                   for c in cells}  # fmt: skip
-        known, waiting = {}, {k: [] for k in keys}
+    from .cluster import dask_client
 
-        def finish(row):
-            table.append(row)
-            bar.update(row)
+    with dask_client(scheduler, workers, "sweep") as client:
+        _run_cells(client, as_completed, cells, table, threads, bound, bar)
 
-        for fut in as_completed([*bounds_of, *futures]):
-            if fut in bounds_of:
-                key = bounds_of[fut]
-                try:
-                    known[key] = fut.result()
-                except Exception as exc:  # a worker died
-                    known[key] = (None, WORKER_FAILURE + _error_text(exc), "")
-                for row in waiting.pop(key):
-                    finish(_with_bound(row, known[key]))
-                continue
-            cell = futures[fut]
+
+def _run_cells(client, as_completed, cells, table, threads, bound, bar):
+    # each problem's bound once, as a task of its own ahead of the cells (a worker that
+    # computed it per cell would repeat it on every worker its cells land on); a cell's
+    # row waits for its problem's bound only if it finishes first
+    keys = dict.fromkeys((c.scenario, c.overrides) for c in cells) if bound else {}
+    bounds_of = {client.submit(problem_bound, *k, priority=10, pure=False): k for k in keys}
+    futures = {client.submit(run_cell, c, False, threads, key=f"cell-{c.cell_id}"): c
+               for c in cells}  # fmt: skip
+    known, waiting = {}, {k: [] for k in keys}
+
+    def finish(row):
+        table.append(row)
+        bar.update(row)
+
+    for fut in as_completed([*bounds_of, *futures]):
+        if fut in bounds_of:
+            key = bounds_of[fut]
             try:
-                row = fut.result()
-            except Exception as exc:  # a worker died or the task raised something unexpected
-                row = {"cell_id": cell.cell_id, "scenario": cell.scenario, "method": cell.method,
-                       **cell.parameters(), "status": "error",
-                       "error": WORKER_FAILURE + _error_text(exc)}  # fmt: skip
-            key = (cell.scenario, cell.overrides)
-            if not bound or row.get("error") or row.get("bound_J") is not None:
-                finish(row)  # no bound wanted, a failed cell, or the relaxation's own bound
-            elif key in known:
+                known[key] = fut.result()
+            except Exception as exc:  # a worker died
+                known[key] = (None, WORKER_FAILURE + _error_text(exc), "")
+            for row in waiting.pop(key):
                 finish(_with_bound(row, known[key]))
-            else:
-                waiting[key].append(row)
-    finally:
-        # a worker's connection closing while the cluster shuts down is logged by distributed
-        # as an error with its traceback (CommClosedError): not the user's concern, and every
-        # result is already in the table, so the shutdown is quiet
-        import logging
-
-        log = logging.getLogger("distributed")
-        level = log.level
-        log.setLevel(logging.CRITICAL)
+            continue
+        cell = futures[fut]
         try:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-        finally:
-            log.setLevel(level)
+            row = fut.result()
+        except Exception as exc:  # a worker died or the task raised something unexpected
+            row = {"cell_id": cell.cell_id, "scenario": cell.scenario, "method": cell.method,
+                   **cell.parameters(), "status": "error",
+                   "error": WORKER_FAILURE + _error_text(exc)}  # fmt: skip
+        key = (cell.scenario, cell.overrides)
+        if not bound or row.get("error") or row.get("bound_J") is not None:
+            finish(row)  # no bound wanted, a failed cell, or the relaxation's own bound
+        elif key in known:
+            finish(_with_bound(row, known[key]))
+        else:
+            waiting[key].append(row)

@@ -262,8 +262,9 @@ def test_the_internal_power_envelope_charges_time_sharing_through_a_poor_low_pow
     lb = convex.lower_bound(prob)
     orig = convex.joint_envelope
 
-    def no_internal(problem, samples=1601, eps_w=20.0, upper_bound_J=np.inf, coordinate="sc"):
-        rows, a, b = orig(problem, samples, eps_w, upper_bound_J, "sc")
+    def no_internal(problem, samples=1601, eps_w=20.0, upper_bound_J=np.inf, coordinate="sc",
+                    stages=None):  # fmt: skip
+        rows, a, b = orig(problem, samples, eps_w, upper_bound_J, "sc", stages)
         if coordinate == "internal":  # no lines: the envelope in P_sc alone
             return rows[:0], a[:0], b[:0]
         return rows, a, b

@@ -31,7 +31,7 @@ policy. All constraints are vectorised over the stages (one cone per family).
 from __future__ import annotations
 
 from ..policies import EnergyTrackingPolicy  # noqa: F401
-from . import band, envelope, majorants, method, relaxation  # noqa: F401, E402
+from . import band, blocks, envelope, majorants, method, relaxation  # noqa: F401, E402
 from .band import (  # noqa: F401
     _chem_floor,
     _soc_grid_energy,
@@ -39,8 +39,10 @@ from .band import (  # noqa: F401
     battery_energy_shortfall,
     battery_kappa,
     battery_power_max,
+    chemical_energy_bounds,
     soc_band,
 )
+from .blocks import BlockBound, block_bound  # noqa: F401
 from .envelope import (  # noqa: F401
     ENVELOPE_OFFSET_W,
     joint_envelope,

@@ -163,7 +163,7 @@ def soc_band(problem, upper_bound_J: float = np.inf, passes: int = 3):
 
 
 def _soc_band(problem, upper_bound_J, passes):
-    bat, st, sc = problem.battery, problem.stages, problem.supercapacitor
+    bat, st = problem.battery, problem.stages
     n, lo, hi = st.n, bat.soc_min, bat.soc_max
     s0 = float(problem.soc_batt_initial)
     s_lo, s_hi = np.full(n, lo), np.full(n, hi)
@@ -176,17 +176,11 @@ def _soc_band(problem, upper_bound_J, passes):
     grid, phi = _soc_grid_energy(bat, s0, 4001)
     kappa, _ = battery_kappa(bat, lo, hi)
     r_min = float(np.min(bat.resistance(np.concatenate((grid[[0, -1]], inner)))))
-    tol_e = 1e-6 * sc.energy_max_j  # the plant's own tolerance on the SC's energy
-    e0, e_lo = problem.e_sc_initial, sc.energy_min_j - tol_e
-    e_up, e_t = max(sc.energy_upper_j, sc.energy_max_j) + tol_e, terminal_energy(problem)
+    e0, e_t = problem.e_sc_initial, terminal_energy(problem)
     w_d = np.concatenate(([0.0], np.cumsum(st.P_D * st.dt)))  # demand before stage k [J]
-    t = np.concatenate(([0.0], np.cumsum(st.dt)))
-    z_lo = _chem_floor(w_d[:n] - (e0 - e_lo), t[:n], kappa)
-    z_up = np.full(n, np.inf)
+    z_lo, z_up = chemical_energy_bounds(problem, upper_bound_J)
     budget = np.inf  # sum_j I_j^2 dt_j [A^2 s]
     if np.isfinite(upper_bound_J):
-        tail = _chem_floor(w_d[n] - w_d[:n] - (e_up - e_t), t[n] - t[:n], kappa)
-        z_up = upper_bound_J - tail
         budget = max(upper_bound_J - (w_d[n] - (e0 - e_t)), 0.0) / r_min
     i_max = max(bat.max_discharge_current_a, bat.max_charge_current_a)
     slopes = np.diff(voc_t) / np.diff(bp)
@@ -211,6 +205,29 @@ def _soc_band(problem, upper_bound_J, passes):
         s_lo, s_hi = np.maximum(s_lo, new_lo), np.minimum(s_hi, new_hi)
         s_hi = np.maximum(s_hi, s_lo)  # empty only if no trajectory has J <= the upper bound
     return s_lo, s_hi
+
+
+def chemical_energy_bounds(problem, upper_bound_J: float = np.inf):
+    """(z_lo, z_up): bounds [J] on the chemical energy drawn from the battery before each stage
+    (arrays of length N), for every feasible plant trajectory whose objective is at most
+    upper_bound_J: the SC gives the bus at most E_0 - E_lo before stage k and takes at most
+    E_up - E_term after it, P_chem >= P_B and the loss is at least kappa z^2 / T
+    (_chem_floor), and z_N <= J (z_up is +inf where upper_bound_J is). soc_band's pin
+    (formulations/convex.md 2c); also the start of a block of the decomposed bound (3b)."""
+    bat, st, sc = problem.battery, problem.stages, problem.supercapacitor
+    n = st.n
+    kappa, _ = battery_kappa(bat, bat.soc_min, bat.soc_max)
+    tol_e = 1e-6 * sc.energy_max_j  # the plant's own tolerance on the SC's energy
+    e0, e_lo = problem.e_sc_initial, sc.energy_min_j - tol_e
+    e_up, e_t = max(sc.energy_upper_j, sc.energy_max_j) + tol_e, terminal_energy(problem)
+    w_d = np.concatenate(([0.0], np.cumsum(st.P_D * st.dt)))  # demand before stage k [J]
+    t = np.concatenate(([0.0], np.cumsum(st.dt)))
+    z_lo = _chem_floor(w_d[:n] - (e0 - e_lo), t[:n], kappa)
+    z_up = np.full(n, np.inf)
+    if np.isfinite(upper_bound_J):
+        tail = _chem_floor(w_d[n] - w_d[:n] - (e_up - e_t), t[n] - t[:n], kappa)
+        z_up = upper_bound_J - tail
+    return z_lo, z_up
 
 
 def terminal_energy(problem) -> float:

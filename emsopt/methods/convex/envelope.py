@@ -152,7 +152,8 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
 
 
 def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
-                   upper_bound_J: float = np.inf, coordinate: str = "sc"):  # fmt: skip
+                   upper_bound_J: float = np.inf, coordinate: str = "sc",
+                   stages: tuple[int, int] | None = None):  # fmt: skip
     """Per-stage lines (rows, a [-], b [W]) with P_chem,k >= a P_sc,k + b for every plant
     trajectory with objective <= upper_bound_J: the battery's chemical power as a function of
     the SC terminal power through the converter's exact map and the battery's loss at the least
@@ -165,12 +166,16 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
     a P_int,k + b, with the SC's own loss taken at the largest energy the SC can hold,
     P_sc = P_int - (R C / 2 E_hi) P_int^2 >= the plant's P_sc at any E <= E_hi (the loss falls
     as E rises, and F never rises with P_sc). This also charges what time-sharing costs the
-    SC, whose loss the relaxation pays at the mean power of a stage (2b')."""
+    SC, whose loss the relaxation pays at the mean power of a stage (2b').
+
+    ``stages=(k0, k1)``: the lines of stages k0 .. k1 - 1 only (a block of the decomposed
+    bound, blocks.py); the rows are the route's stage indices."""
     if coordinate not in ("sc", "internal"):
         raise ValueError(
             f"joint_envelope: coordinate must be 'sc' or 'internal', not {coordinate!r}"
         )
-    key = ("joint_envelope", samples, eps_w, float(upper_bound_J), coordinate)
+    k0, k1 = (0, problem.n) if stages is None else (int(stages[0]), int(stages[1]))
+    key = ("joint_envelope", samples, eps_w, float(upper_bound_J), coordinate, k0, k1)
     if key in problem.cache:
         return problem.cache[key]
     bat, st = problem.battery, problem.stages
@@ -179,6 +184,7 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
     lo = converter_sc_power(-rated, p_bp, eta)
     hi = converter_sc_power(rated, p_bp, eta)
     s_lo, s_hi = soc_band(problem, upper_bound_J)  # cached per problem and upper bound
+    s_lo, s_hi = s_lo[k0:k1], s_hi[k0:k1]
     kappas = np.array([battery_kappa(bat, a, b)[0] for a, b in zip(s_lo, s_hi)])
     socs = np.unique(np.concatenate((np.linspace(bat.soc_min, bat.soc_max, 201),
                                      bat.soc_breakpoints)))  # fmt: skip
@@ -222,14 +228,14 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
         g2_down = g2_down * hp * hp + g1 * 2.0 * a_sc
         g1 = g1 * hp
     per = x.size + 2
-    out_a = np.empty(st.n * per)
-    out_b = np.empty(st.n * per)
-    rows = np.empty(st.n * per, dtype=np.int64)
+    out_a = np.empty((k1 - k0) * per)
+    out_b = np.empty((k1 - k0) * per)
+    rows = np.empty((k1 - k0) * per, dtype=np.int64)
     k = 0
-    for s_ in range(st.n):
+    for s_ in range(k0, k1):
         # F's kink where the battery reaches its floor, x = P_sc(P_D - floor), and the end of
         # what the battery can deliver on the band: min(its power limit, its root 1 / 4 kappa)
-        p_cut = min(pb_max[s_], 0.25 / kappas[s_])
+        p_cut = min(pb_max[s_ - k0], 0.25 / kappas[s_ - k0])
         extra_p = np.array([p_cut, floor])
         extra_x = np.array([converter_sc_power(min(max(st.P_D[s_] - p, -rated), rated), p_bp,
                                                eta) for p in extra_p])  # fmt: skip
@@ -238,7 +244,7 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
             extra_x = to_coord(extra_x)
         order = np.argsort(extra_x[keep])
         k1 = _stage_envelope(x, g, g2_down, g1, st.P_D[s_], extra_x[keep][order],
-                             extra_p[keep][order], floor, p_cut, kappas[s_], eps_w, out_a,
+                             extra_p[keep][order], floor, p_cut, kappas[s_ - k0], eps_w, out_a,
                              out_b, k)  # fmt: skip
         rows[k:k1] = s_
         k = k1

@@ -21,6 +21,7 @@ GAP_RTOL = 1e-8  # Clarabel's relative gap tolerance, taken off the primal value
 INACCURATE_RTOL = 1e-4  # taken off when the solver reports reduced accuracy only
 # Clarabel's settings tried in turn where its defaults reach reduced accuracy only: more
 # iterative refinement with a larger static regularisation, then more equilibration
+CLARABEL_FIRST = {"iterative_refinement_enable": False}
 CLARABEL_RETRIES = (
     {"iterative_refinement_max_iter": 50, "static_regularization_constant": 1e-7},
     {"equilibrate_max_iter": 50},
@@ -37,11 +38,25 @@ class Relaxation:
     Parameters (DPP), so the problem compiles once and is re-solved with new values (mpc)."""
 
     def __init__(self, problem, n: int, *, parametric: bool = False, terminal: str | None = None,
-                 joint: bool = False, upper_bound_J: float = np.inf):  # fmt: skip
+                 joint: bool = False, upper_bound_J: float = np.inf, start: int = 0,
+                 block: bool = False, prices: tuple[float, float] = (0.0, 0.0),
+                 z_prices: tuple[float, float] = (0.0, 0.0),
+                 z_start_max_J: float = np.inf):  # fmt: skip
+        """``block`` makes it one block of the decomposed bound (blocks.py, formulations/convex.md
+        section 3b): stages ``start .. start + n - 1``; where start > 0 the SC energy at the
+        block's start is free in the SC window and the chemical energy drawn before it free up
+        to ``z_start_max_J``; where the block ends before the route, its end energy is free in
+        the window and the terminal condition is not its; ``prices`` (a, c) [J/J] add
+        c E_end - a E_start to the objective, ``z_prices`` (a, c) [J/J] c W_end - a W_start,
+        W the chemical energy drawn since the route's start."""
         import cvxpy as cp
 
         self.problem = problem
         self.n = n
+        self.start = start
+        first, last = start == 0, not block or start + n >= problem.n
+        if not last:
+            terminal = "free"
         sc = problem.supercapacitor
         bat = problem.battery
         conv = problem.powertrain.converter
@@ -62,11 +77,12 @@ class Relaxation:
         self.e_init = value("e0", (), nonneg=True)
         self.e_term = value("e_term", (), nonneg=True)
         self.parametric = parametric
+        sl = slice(start, start + n)
         if not parametric:
             st = problem.stages
-            self.P_D = st.P_D[:n] / P0
-            self.cap = st.brake_cap[:n] / P0
-            self.h = st.dt[:n] * P0 / E0
+            self.P_D = st.P_D[sl] / P0
+            self.cap = st.brake_cap[sl] / P0
+            self.h = st.dt[sl] * P0 / E0
             self.e_init = problem.e_sc_initial / E0
             self.e_term = terminal_energy(problem) / E0
 
@@ -95,7 +111,7 @@ class Relaxation:
         cons = [
             p_b == self.P_D - self.p_cv + self.brake,
             self.balance,
-            self.e[0] == self.e_init,
+            self.e[0] == self.e_init if first else self.e[0] >= e_min,
             # the window at stages 1 .. n-1 (e[0] is fixed; at the end the terminal condition
             # and the window's bottom: dropping E_N <= E_max relaxes, and keeps an interior)
             self.e[1:] >= e_min,
@@ -117,7 +133,8 @@ class Relaxation:
         voc_k = np.full(n, self.voc_max)
         if self.joint:
             s_lo, s_hi = soc_band(problem, upper_bound_J)  # cached per problem and upper bound
-            voc_k = np.array([battery_kappa(bat, a, b)[1] for a, b in zip(s_lo, s_hi)])[:n]
+            voc_k = np.array([battery_kappa(bat, a, b)[1]
+                              for a, b in zip(s_lo[sl], s_hi[sl])])  # fmt: skip
         cons += [
             self.q >= -voc_k * bat.max_charge_current_a / P0,
             self.q <= voc_k * bat.max_discharge_current_a / P0,
@@ -135,9 +152,10 @@ class Relaxation:
             self.z = cp.Variable(n + 1, name="W_chem")  # MJ drawn since the start
             t = cp.Variable(n, name="Voc2_over_R_scaled", nonneg=True)  # (Voc^2 / R) / (P0 t0)
             y = t0 * (self.q - p_b)
+            self.z_chain = self.z[1:] == self.z[:-1] + cp.multiply(self.h, self.q)
             cons += [
-                self.z[0] == 0.0,
-                self.z[1:] == self.z[:-1] + cp.multiply(self.h, self.q),
+                self.z[0] == 0.0 if first else self.z[0] <= z_start_max_J / E0,
+                self.z_chain,
                 self.z >= z_min / E0,
                 cp.SOC(y + t, cp.vstack([2.0 * self.q, y - t]), axis=0),
             ]
@@ -169,22 +187,32 @@ class Relaxation:
         obj = self.h @ self.q  # chemical energy [MJ]
         c_i = problem.current_weight
         if self.joint:  # P_chem >= the per-stage convexified battery-through-converter cost
-            rows, a_j, b_j = joint_envelope(problem, upper_bound_J=upper_bound_J)
-            keep = rows < n
-            rows, a_j, b_j = rows[keep], a_j[keep], b_j[keep]
+            window = (start, start + n) if block else None
+            rows, a_j, b_j = joint_envelope(problem, upper_bound_J=upper_bound_J, stages=window)
+            keep = (rows >= start) & (rows < start + n)
+            rows, a_j, b_j = rows[keep] - start, a_j[keep], b_j[keep]
             cons.append(self.q[rows] >= cp.multiply(a_j, self.p_sc[rows]) + b_j / P0)
             # the same in the SC internal power, the SC's loss at its largest energy (2b')
             rows, a_j, b_j = joint_envelope(problem, eps_w=INTERNAL_EPS_W,
                                             upper_bound_J=upper_bound_J,
-                                            coordinate="internal")  # fmt: skip
-            keep = rows < n
-            rows, a_j, b_j = rows[keep], a_j[keep], b_j[keep]
+                                            coordinate="internal", stages=window)  # fmt: skip
+            keep = (rows >= start) & (rows < start + n)
+            rows, a_j, b_j = rows[keep] - start, a_j[keep], b_j[keep]
             cons.append(self.q[rows] >= cp.multiply(a_j, self.p_int[rows]) + b_j / P0)
         if c_i > 0:  # c_I I^2 = c_I (P_chem / Voc)^2 >= c_I (P_chem / Voc_max,k)^2
             obj = obj + cp.sum(cp.multiply(c_i * P0 / voc_k**2 * self.h, cp.square(self.q)))
         self.wear = wear_power(problem, self.q, voc_k, cons)
         if self.wear is not None:
             obj = obj + self.h @ self.wear
+        # a block of the decomposed bound: its ends (see the docstring)
+        if not first:
+            cons.append(self.e[0] <= e_max)
+        if not last:
+            cons.append(self.e[n] <= e_max)
+        if prices[0] or prices[1]:
+            obj = obj + prices[1] * self.e[n] - prices[0] * self.e[0]
+        if (z_prices[0] or z_prices[1]) and self.energy_aware:
+            obj = obj + z_prices[1] * self.z[n] - z_prices[0] * self.z[0]
         self.cp_problem = cp.Problem(cp.Minimize(obj), cons)
 
     def set_data(self, p_d, brake_cap, dt, e0, e_term, kappa):
@@ -199,8 +227,10 @@ class Relaxation:
         self.inv_kp.value = 1.0 / (kappa * P0)
 
     def solve(self, solver: str = "CLARABEL", **settings):
-        """Solve the program; (status, seconds). Where Clarabel with its default settings
-        reports reduced accuracy only, it is solved again with the settings of
+        """Solve the program; (status, seconds). Clarabel first runs without iterative
+        refinement (CLARABEL_FIRST), whose result is kept only where it is "optimal"; else
+        with its defaults. Where Clarabel with its default settings reports reduced accuracy
+        only, it is solved again with the settings of
         CLARABEL_RETRIES in turn until one reaches full accuracy (the family's seed 39:
         optimal_inaccurate by default, optimal with more iterative refinement); the status
         returned is that of the last solve. Infeasibility is raised (a proof that the problem
@@ -209,15 +239,23 @@ class Relaxation:
         self.solver_name = solver
         ladder = [settings]
         if solver == "CLARABEL" and not settings:
-            ladder += list(CLARABEL_RETRIES)
+            # first without iterative refinement (about 40 % less solver time), kept only
+            # where it reaches full accuracy: Clarabel's termination tests the iterates
+            # themselves, so "optimal" certifies the same gap either way
+            ladder = [CLARABEL_FIRST, settings, *CLARABEL_RETRIES]
         for i, opts in enumerate(ladder):
+            first_try = opts is CLARABEL_FIRST
             try:
                 with warnings.catch_warnings():
                     if i < len(ladder) - 1:  # cvxpy's "may be inaccurate": handled here
                         warnings.filterwarnings("ignore", "Solution may be inaccurate")
                     self.cp_problem.solve(solver=solver, **opts)
             except Exception as exc:  # cvxpy.SolverError and solver-specific failures
+                if first_try:
+                    continue
                 raise SolverError(f"convex: solver {solver} failed: {exc}") from None
+            if first_try and self.cp_problem.status != "optimal":
+                continue  # anything short of full accuracy: the defaults decide
             if self.cp_problem.status != "optimal_inaccurate":
                 break
         status = self.cp_problem.status

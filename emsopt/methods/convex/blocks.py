@@ -1,0 +1,198 @@
+"""The certified bound by blocks (formulations/convex.md section 3b; issue 17, item 1).
+
+The route's stages are cut into blocks; the SC energy at each cut is duplicated (the end of one
+block, the start of the next) and the equality of the two copies is dualised with a price
+lambda [J/J]. For ANY prices the sum of the blocks' optima is a lower bound on the optimum of
+the joint program (weak duality), hence on every feasible policy's objective: each block is a
+relaxation of its stages (its start and end energies free in the SC window, the chemical
+energy drawn before it free up to a bound that every trajectory no worse than a known one
+keeps), solved on its own, on Dask workers where a client is given. The prices that make it
+tight are the joint program's multipliers of the SC energy at the cuts; each is estimated on
+a program of ``overlap_stages`` before and after its cut (the multiplier of SC energy depends
+on the route nearby: the window binds every few stops), also solved in parallel. The blocks'
+cost grows linearly with the route and their memory with the block size only.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...errors import InvalidParameterError
+from .band import chemical_energy_bounds
+from .relaxation import E0, Relaxation, _bound
+
+DEFAULT_BLOCK_STAGES = 2000
+DEFAULT_OVERLAP_STAGES = 300
+
+
+@dataclass
+class BlockBound:
+    """The decomposed bound and how it was made.
+
+    Parameters
+    ----------
+    value_J : float
+        The certified lower bound [J]: the blocks' optima, each less its solver's tolerance.
+    cuts : numpy.ndarray
+        The stage index of each cut (where one block ends and the next starts).
+    prices : numpy.ndarray
+        The price [J/J] of SC energy at each cut, read off the overlapping programs.
+    z_prices : numpy.ndarray
+        The price [J/J] of the chemical energy drawn before each cut (the battery's loss
+        majorant depends on it, formulations/convex.md 2.5).
+    block_values_J : numpy.ndarray
+        Each block's certified optimum [J], its prices' terms included.
+    upper_bound_J : float
+        The objective of the feasible trajectory that narrowed the SoC band [J] (inf: none).
+    seconds : dict
+        Wall time [s] of the upper bound, the prices' pass and the blocks' pass.
+    statuses : list of str
+        The solver's status of each block.
+    """
+
+    value_J: float
+    cuts: np.ndarray
+    prices: np.ndarray
+    z_prices: np.ndarray
+    block_values_J: np.ndarray
+    upper_bound_J: float
+    seconds: dict = field(default_factory=dict)
+    statuses: list = field(default_factory=list)
+
+
+def cut_points(n: int, block_stages: int) -> np.ndarray:
+    """Where n stages are cut into blocks of (nearly) equal length, at most block_stages."""
+    blocks = max(1, -(-n // block_stages))
+    return np.linspace(0, n, blocks + 1).round().astype(int)[1:-1]
+
+
+def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_up, solver):
+    """The values [J/J] of one more joule of SC energy at stages k0 and k1 and of one more
+    joule of chemical energy drawn before them, estimated by the relaxation alone (without the
+    joint envelope: five times cheaper) on stages k0 - overlap .. k1 + overlap - 1, ends free:
+    minus the multipliers of the SC energy balance and of the chemical energy's sum there.
+    (lam_k0, lam_k1, mu_k0, mu_k1); a value at the route's start or end is 0."""
+    a0, a1 = max(k0 - overlap, 0), min(k1 + overlap, problem.n)
+    relax = Relaxation(problem, a1 - a0, start=a0, block=True, joint=True,
+                       upper_bound_J=upper_bound_J,
+                       z_start_max_J=float(z_up[a0]) if a0 > 0 else np.inf)  # fmt: skip
+    relax.solve(solver)
+    lam = -np.asarray(relax.balance.dual_value, dtype=float)
+    mu = (-np.asarray(relax.z_chain.dual_value, dtype=float) if relax.energy_aware
+          else np.zeros(a1 - a0))  # fmt: skip
+
+    def at(values, k):
+        return float(values[k - a0 - 1]) if 0 < k < problem.n else 0.0
+
+    return at(lam, k0), at(lam, k1), at(mu, k0), at(mu, k1)
+
+
+def _block_value(problem, k0, k1, prices, upper_bound_J, z_up, solver, z_prices=(0.0, 0.0)):
+    """(certified optimum [J], status) of the block of stages k0 .. k1 - 1 with its prices."""
+    relax = Relaxation(problem, k1 - k0, start=k0, block=True, joint=True,
+                       upper_bound_J=upper_bound_J, prices=prices, z_prices=z_prices,
+                       z_start_max_J=float(z_up[k0]) if k0 > 0 else np.inf)  # fmt: skip
+    relax.solve(solver)
+    return _bound(relax), relax.cp_problem.status
+
+
+def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
+                overlap_stages: int = DEFAULT_OVERLAP_STAGES,
+                upper_bound_J: float | None = None, client=None,
+                solver: str = "CLARABEL") -> BlockBound:  # fmt: skip
+    """The certified lower bound of ``problem`` by blocks (module doc).
+
+    Parameters
+    ----------
+    problem : PowerSplitProblem
+        The problem.
+    block_stages : int, default 2000
+        The most stages in a block (>= 2): the blocks' memory grows with it, not with the route.
+    overlap_stages : int, default 300
+        Stages before and after each cut of the program that prices SC energy there (>= 1).
+    upper_bound_J : float, optional
+        The objective [J] of a feasible trajectory, which narrows the battery's SoC band
+        (formulations/convex.md 2c); by default aecms's (np.inf where it is not feasible).
+    client : dask.distributed.Client, optional
+        Where the programs run (in parallel); by default one after another in this process.
+    solver : str, default "CLARABEL"
+        The cvxpy solver.
+
+    Returns
+    -------
+    BlockBound
+        The bound, the cuts, the prices and the times.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a block or overlap length out of range.
+    InfeasibleProblemError
+        Where a block's relaxation is infeasible: the problem has no feasible trajectory.
+    """
+    if isinstance(block_stages, bool) or not isinstance(block_stages, (int, np.integer)) \
+            or block_stages < 2:  # fmt: skip
+        raise InvalidParameterError(f"block_bound: block_stages={block_stages!r}; valid: >= 2")
+    if isinstance(overlap_stages, bool) or not isinstance(overlap_stages, (int, np.integer)) \
+            or overlap_stages < 1:  # fmt: skip
+        raise InvalidParameterError(f"block_bound: overlap_stages={overlap_stages!r}; valid: >= 1")
+    secs = {}
+    t0 = time.perf_counter()
+    if upper_bound_J is None:
+        from ...solve import solve
+
+        r = solve(problem, "aecms")
+        upper_bound_J = r.objective_J if r.feasible else np.inf
+    secs["upper_bound"] = time.perf_counter() - t0
+    _, z_up = chemical_energy_bounds(problem, upper_bound_J)
+    cuts = cut_points(problem.n, int(block_stages))
+    edges = np.concatenate(([0], cuts, [problem.n]))
+
+    # the problem sent to every worker once, held until both passes are done
+    remote = None if client is None else client.scatter(problem, broadcast=True, hash=False)
+
+    def run(fn, args_list):
+        if client is None:
+            return [fn(problem, *a) for a in args_list]
+        futures = [client.submit(fn, remote, *a, pure=False) for a in args_list]
+        return client.gather(futures)
+
+    t0 = time.perf_counter()
+    nb = edges.size - 1
+    est = np.array(
+        run(
+            _prices_of_block,
+            [
+                (int(edges[b]), int(edges[b + 1]), int(overlap_stages), upper_bound_J, z_up, solver)
+                for b in range(nb)
+            ],
+        )
+    )
+    secs["prices"] = time.perf_counter() - t0
+    # the SC energy's price at a cut: the mean of the two blocks' estimates (each from a
+    # program whose end lies overlap_stages beyond the cut); the chemical energy's price: the
+    # sum of what each later block's stages add to it (its estimate at its start less that
+    # at its end), the route's end adding nothing
+    lam = np.concatenate(([0.0], 0.5 * (est[:-1, 1] + est[1:, 0]), [0.0]))
+    own = est[:, 2] - est[:, 3]
+    mu = np.concatenate((np.cumsum(own[::-1])[::-1], [0.0]))
+    mu[0] = 0.0
+    t0 = time.perf_counter()
+    args = [(int(edges[b]), int(edges[b + 1]), (lam[b], lam[b + 1]), upper_bound_J, z_up, solver,
+             (mu[b], mu[b + 1])) for b in range(nb)]  # fmt: skip
+    out = run(_block_value, args)
+    secs["blocks"] = time.perf_counter() - t0
+    prices = lam[1:-1]
+    z_prices = mu[1:-1]
+    values = np.array([v for v, _ in out])
+    return BlockBound(
+        value_J=float(values.sum()), cuts=cuts, prices=prices, z_prices=z_prices,
+        block_values_J=values,
+        upper_bound_J=float(upper_bound_J), seconds=secs, statuses=[s for _, s in out],
+    )  # fmt: skip
+
+
+__all__ = ["BlockBound", "block_bound", "cut_points", "E0"]
