@@ -16,6 +16,7 @@ cost grows linearly with the route and their memory with the block size only.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -63,9 +64,12 @@ class BlockBound:
     statuses: list = field(default_factory=list)
 
 
-def cut_points(n: int, block_stages: int) -> np.ndarray:
-    """Where n stages are cut into blocks of (nearly) equal length, at most block_stages."""
+def cut_points(n: int, block_stages: int, multiple_of: int = 1) -> np.ndarray:
+    """Where n stages are cut into blocks of (nearly) equal length, at most block_stages, their
+    number a multiple of ``multiple_of`` (the workers: no worker idles in the last round)."""
     blocks = max(1, -(-n // block_stages))
+    if multiple_of > 1 and blocks > 1:
+        blocks = min(-(-blocks // multiple_of) * multiple_of, max(n // 2, 1))
     return np.linspace(0, n, blocks + 1).round().astype(int)[1:-1]
 
 
@@ -79,7 +83,18 @@ def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_up, solver):
     relax = Relaxation(problem, a1 - a0, start=a0, block=True, joint=True,
                        upper_bound_J=upper_bound_J,
                        z_start_max_J=float(z_up[a0]) if a0 > 0 else np.inf)  # fmt: skip
-    relax.solve(solver)
+    # prices need no certificate: one solve with the solver's defaults, reduced accuracy
+    # accepted (with free ends these programs are harder than the blocks: on bus-long one
+    # stalled at Clarabel's 200 iterations without iterative refinement, 65 with it)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "Solution may be inaccurate")
+            relax.cp_problem.solve(solver=solver)
+        usable = relax.cp_problem.status in ("optimal", "optimal_inaccurate")
+    except Exception:  # cvxpy.SolverError and solver-specific failures: the full ladder
+        usable = False
+    if not usable:
+        relax.solve(solver)
     lam = -np.asarray(relax.balance.dual_value, dtype=float)
     mu = (-np.asarray(relax.z_chain.dual_value, dtype=float) if relax.energy_aware
           else np.zeros(a1 - a0))  # fmt: skip
@@ -111,6 +126,7 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
         The problem.
     block_stages : int, default 2000
         The most stages in a block (>= 2): the blocks' memory grows with it, not with the route.
+        With a client, the number of blocks is rounded up to a multiple of its workers.
     overlap_stages : int, default 300
         Stages before and after each cut of the program that prices SC energy there (>= 1).
     upper_bound_J : float, optional
@@ -148,7 +164,13 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
         upper_bound_J = r.objective_J if r.feasible else np.inf
     secs["upper_bound"] = time.perf_counter() - t0
     _, z_up = chemical_energy_bounds(problem, upper_bound_J)
-    cuts = cut_points(problem.n, int(block_stages))
+    workers = 1
+    if client is not None:
+        try:
+            workers = max(len(client.scheduler_info().get("workers", {})), 1)
+        except Exception:  # a client without scheduler info: no rounding
+            workers = 1
+    cuts = cut_points(problem.n, int(block_stages), workers)
     edges = np.concatenate(([0], cuts, [problem.n]))
 
     # the problem sent to every worker once, held until both passes are done

@@ -117,16 +117,19 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
             if aj <= a:
                 break
             xc = (out_b[k - 1] - bj) / (aj - a)
-            found = False
-            hc = 0.0
-            for v in range(i, j + 1):  # the hull's value at x* (on one of segments i..j)
-                x0, x1 = xs[hull[v]], xs[hull[v + 1]]
-                if x0 <= xc <= x1:
-                    hc = fs[hull[v]] + (fs[hull[v + 1]] - fs[hull[v]]) * (xc - x0) / (x1 - x0)
-                    found = True
-                    break
-            if not found:
+            # the hull's value at x*: on the first of segments i..j that ends at or beyond x*
+            # (a binary search; the segments are sorted and contiguous)
+            lo_v, hi_v = i, j + 1
+            while lo_v < hi_v:
+                mid = (lo_v + hi_v) // 2
+                if xs[hull[mid + 1]] >= xc:
+                    hi_v = mid
+                else:
+                    lo_v = mid + 1
+            if lo_v > j or not xs[hull[lo_v]] <= xc:
                 break
+            x0, x1 = xs[hull[lo_v]], xs[hull[lo_v + 1]]
+            hc = fs[hull[lo_v]] + (fs[hull[lo_v + 1]] - fs[hull[lo_v]]) * (xc - x0) / (x1 - x0)
             if hc - (a * xc + out_b[k - 1]) > eps:
                 break
             best = j
