@@ -19,7 +19,8 @@ The public names, by what they are for:
   :class:`PlantState`);
 * running: :func:`solve` and :func:`simulate` (a :class:`Result`), :func:`compare` and
   :func:`compare_sweep` (:class:`Comparison`, :class:`SweepComparison`), :func:`sweep` (on
-  Dask), :func:`pareto` (energy against battery wear, :class:`Pareto`);
+  Dask), :func:`pareto` (energy against battery wear, :class:`Pareto`), :func:`size` (the SC
+  bank sized with the energy management, :class:`Sizing`);
 * errors: :class:`EmsoptError` and its subclasses.
 
 Examples
@@ -64,6 +65,7 @@ from .result import Result
 from .route import Route
 from .scenario import Scenario, bundled_scenarios, load_scenario
 from .simulate import simulate
+from .sizing import Sizing, size
 from .solve import solve
 from .stages import Stages, build_stages
 from .supercapacitor import Supercapacitor
@@ -80,5 +82,5 @@ __all__ = [
     "Policy", "Powertrain", "PowerSplitProblem", "bundled_cycles", "from_cycle", "from_profile",
     "load_cycle", "read_csv", "read_gpx", "Result", "Route", "Scenario", "bundled_scenarios",
     "load_scenario", "simulate", "solve", "Stages", "build_stages", "Supercapacitor", "sweep",
-    "Vehicle", "Pareto", "pareto",
+    "Vehicle", "Pareto", "pareto", "Sizing", "size",
 ]  # fmt: skip

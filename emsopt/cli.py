@@ -305,6 +305,56 @@ def cmd_bound(args):
     return 0
 
 
+def cmd_size(args):
+    import contextlib
+
+    from .scenario import load_scenario
+    from .sizing import size
+
+    lo, sep, hi = (args.strings or "").partition(":")
+    try:
+        rng = (int(lo), int(hi))
+        if not sep:
+            raise ValueError
+    except ValueError:
+        raise InvalidParameterError(
+            f"--strings: got {args.strings!r}; valid: LOW:HIGH, e.g. 1:8"
+        ) from None
+    for flag in ("csv", "plot"):
+        _check_output(getattr(args, flag), f"--{flag}")
+    scenario = load_scenario(args.scenario, _pairs(args.set, "--set"))
+    opts = {"strings": rng, "dp": args.dp, "curve": not args.no_curve}
+    for key in ("trips", "life_km", "energy_price_eur_per_kwh", "cell_price_eur"):
+        if getattr(args, key) is not None:
+            opts[key] = getattr(args, key)
+    parallel = args.scheduler or args.workers > 1
+    if parallel:
+        from .cluster import dask_client
+
+        ctx = dask_client(args.scheduler, args.workers, "size")
+    else:
+        ctx = contextlib.nullcontext(None)
+    with ctx as client:
+        z = size(scenario, client=client, **opts)
+    st = z.settings
+    print(f"{st['scenario']}: {st['trips']:.0f} trips, energy at "
+          f"{st['energy_price_eur_per_kwh']} EUR/kWh, cells at {st['cell_price_eur']} EUR "
+          f"({st['cells_series']} a string)")  # fmt: skip
+    print(z.format_table())
+    best = f"; dp's best {z.best_strings} strings" if z.best_strings is not None else ""
+    print(f"joint program: {z.strings_continuous:.3f} strings (integer neighbours "
+          f"{', '.join(map(str, z.neighbours))}), certified total cost >= "
+          f"{z.bound_eur / 1e3:.3f} kEUR for every size{best}; {z.seconds['total']:.1f} s")  # fmt: skip
+    if args.csv:
+        z.to_pandas().to_csv(_make_folder(args.csv), index=False)
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        z.plot().savefig(_make_folder(args.plot), dpi=120)
+    return 0
+
+
 def cmd_sweep(args):
     from .sweep import sweep
 
@@ -422,7 +472,7 @@ def build_parser() -> argparse.ArgumentParser:
         func=cmd_methods
     )
 
-    def common(p):
+    def scenario_args(p, example="soc_batt_initial=0.6"):
         p.add_argument(
             "--scenario",
             default=DEFAULT_SCENARIO,
@@ -432,8 +482,11 @@ def build_parser() -> argparse.ArgumentParser:
             "--set",
             action="append",
             metavar="KEY=VALUE",
-            help="override a scenario value, e.g. --set soc_batt_initial=0.6",
+            help=f"override a scenario value, e.g. --set {example}",
         )
+
+    def common(p):
+        scenario_args(p)
         p.add_argument("--option", action="append", metavar="METHOD.KEY=VALUE",
                        help="a method's option, e.g. --option dp.grid_points=1001")  # fmt: skip
 
@@ -479,10 +532,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     pb = sub.add_parser("bound", help="the certified lower bound of a scenario: monolithic, or "
                         "by blocks on Dask for long routes")  # fmt: skip
-    pb.add_argument("--scenario", default=DEFAULT_SCENARIO,
-                    help=f"bundled scenario name or TOML path (default {DEFAULT_SCENARIO})")  # fmt: skip
-    pb.add_argument("--set", action="append", metavar="KEY=VALUE",
-                    help="override a scenario value, e.g. --set route.laps=70")  # fmt: skip
+    scenario_args(pb, "route.laps=70")
     pb.add_argument("--plain", action="store_true",
                     help="the relaxation alone (faster, looser, still certified)")  # fmt: skip
     pb.add_argument("--blocks", type=int, metavar="N",
@@ -496,6 +546,32 @@ def build_parser() -> argparse.ArgumentParser:
                     help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")  # fmt: skip
     pb.add_argument("--json", help="write the bound and how it was made as JSON")
     pb.set_defaults(func=cmd_bound)
+
+    pz = sub.add_parser("size", help="size the SC bank's strings in parallel with the energy "
+                        "management: one convex program, checked by dp")  # fmt: skip
+    scenario_args(pz)
+    pz.add_argument("--strings", default="1:8", metavar="LOW:HIGH",
+                    help="the range of strings in parallel (default 1:8)")  # fmt: skip
+    pz.add_argument("--trips", type=float, help="trips of the route over the vehicle's life "
+                    "(default: --life-km over the route's length)")  # fmt: skip
+    pz.add_argument("--life-km", dest="life_km", type=float,
+                    help="the vehicle's life [km] (default 720000)")  # fmt: skip
+    pz.add_argument("--energy-price", dest="energy_price_eur_per_kwh", type=float,
+                    help="price of the energy [EUR/kWh] (default 0.25)")  # fmt: skip
+    pz.add_argument("--cell-price", dest="cell_price_eur", type=float,
+                    help="price of one SC cell [EUR] (default 45)")  # fmt: skip
+    pz.add_argument("--dp", default="neighbours", choices=("neighbours", "range", "none"),
+                    help="where dp checks: the optimum's integer neighbours (default), every "
+                    "size of the range, or none")  # fmt: skip
+    pz.add_argument("--no-curve", action="store_true",
+                    help="the certified bound only at the sizes dp runs, not at every size")  # fmt: skip
+    pz.add_argument("--workers", type=int, default=1,
+                    help="dp's runs on a local Dask cluster of this many processes (default 1: "
+                    "here, one after another)")  # fmt: skip
+    pz.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler")
+    pz.add_argument("--csv", help="write the table (one row per size) as CSV")
+    pz.add_argument("--plot", help="write the figure (PNG, SVG, PDF)")
+    pz.set_defaults(func=cmd_size)
 
     pw = sub.add_parser("sweep", help="run a grid of scenarios x methods x parameters on Dask")
     pw.add_argument("--scenarios", default="bus-vecto-urban",

@@ -8,7 +8,7 @@ import pytest
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 EXPECTED = ["01_quickstart", "02_thesis_reproduction", "03_dp_vs_convex_vs_pmp",
             "04_mpc_horizon_and_prediction_error", "05_sc_sizing_sweep",
-            "06_energy_vs_battery_wear"]  # fmt: skip
+            "06_energy_vs_battery_wear", "07_sc_sizing_convex_vs_dp"]  # fmt: skip
 
 
 def _claims_cells(book):

@@ -19,9 +19,10 @@ P0 = 1e5  # W: the unit of power inside the program
 E0 = 1e6  # J: the unit of energy inside the program
 GAP_RTOL = 1e-8  # Clarabel's relative gap tolerance, taken off the primal value
 INACCURATE_RTOL = 1e-4  # taken off when the solver reports reduced accuracy only
+# Clarabel's first try: without iterative refinement, kept only where "optimal" (Relaxation.solve)
+CLARABEL_FIRST = {"iterative_refinement_enable": False}
 # Clarabel's settings tried in turn where its defaults reach reduced accuracy only: more
 # iterative refinement with a larger static regularisation, then more equilibration
-CLARABEL_FIRST = {"iterative_refinement_enable": False}
 CLARABEL_RETRIES = (
     {"iterative_refinement_max_iter": 50, "static_regularization_constant": 1e-7},
     {"equilibrate_max_iter": 50},
@@ -41,14 +42,23 @@ class Relaxation:
                  joint: bool = False, upper_bound_J: float = np.inf, start: int = 0,
                  block: bool = False, prices: tuple[float, float] = (0.0, 0.0),
                  z_prices: tuple[float, float] = (0.0, 0.0),
-                 z_start_max_J: float = np.inf):  # fmt: skip
+                 z_start_max_J: float = np.inf, sc_scale=None,
+                 sc_scale_min: float | None = None):  # fmt: skip
         """``block`` makes it one block of the decomposed bound (blocks.py, formulations/convex.md
         section 3b): stages ``start .. start + n - 1``; where start > 0 the SC energy at the
         block's start is free in the SC window and the chemical energy drawn before it free up
         to ``z_start_max_J``; where the block ends before the route, its end energy is free in
         the window and the terminal condition is not its; ``prices`` (a, c) [J/J] add
         c E_end - a E_start to the objective, ``z_prices`` (a, c) [J/J] c W_end - a W_start,
-        W the chemical energy drawn since the route's start."""
+        W the chemical energy drawn since the route's start.
+
+        ``sc_scale`` (sizing.py, formulations/sizing.md): the SC bank's strings in parallel as
+        a multiple of the problem's own (a number, or a cvxpy variable >= ``sc_scale_min``):
+        its energies (window, initial, terminal) scale with it, its RC constant stays, and
+        its current limit (the converter's, fixed) enters as P_int^2 <= k_i E / scale, relaxed
+        for a variable scale to P_int^2 <= k_i E / scale_min and P_int^2 <= k_i E_up,1 (E /
+        scale is at most the window's top of one unit). The joint envelope in the internal
+        power (2b'), whose SC loss depends on the bank, is left out."""
         import cvxpy as cp
 
         self.problem = problem
@@ -85,6 +95,13 @@ class Relaxation:
             self.h = st.dt[sl] * P0 / E0
             self.e_init = problem.e_sc_initial / E0
             self.e_term = terminal_energy(problem) / E0
+        scale = 1.0 if sc_scale is None else sc_scale
+        fixed_scale = isinstance(scale, (int, float, np.floating))
+        if sc_scale is not None:
+            if parametric:
+                raise ValueError("Relaxation: sc_scale is not for parametric programs")
+            self.e_init = self.e_init * scale
+            self.e_term = self.e_term * scale
 
         # variables (scaled)
         self.p_int = cp.Variable(n, name="P_int")
@@ -93,10 +110,13 @@ class Relaxation:
         self.brake = cp.Variable(n, name="P_brake", nonneg=True)
         self.q = cp.Variable(n, name="P_chem")
         self.e = cp.Variable(n + 1, name="E_sc")
-        e_min, e_max = sc.energy_min_j / E0, sc.energy_upper_j / E0
+        e_min, e_max = sc.energy_min_j / E0 * scale, sc.energy_upper_j / E0 * scale
         rc = sc.esr_ohm * sc.capacitance_f
         k_sc = 2.0 * E0 / (rc * P0)  # P_int^2 <= E (P_int - P_sc) k_sc
         k_i = 2.0 * sc.max_current_a**2 * E0 / (sc.capacitance_f * P0**2)  # P_int^2 <= k_i E
+        k_i_unit = k_i
+        if sc_scale is not None:  # C scales with the strings, the current limit does not
+            k_i = k_i / (float(scale) if fixed_scale else float(sc_scale_min))
         # the battery power as a variable, so that the Parameter 1 / (kappa P0) multiplies
         # no Parameter (P_D) in the battery cone: the program stays DPP
         p_b = cp.Variable(n, name="P_B")
@@ -120,6 +140,11 @@ class Relaxation:
             cp.SOC(ek + z, cp.vstack([2.0 * self.p_int, ek - z]), axis=0),
             # SC current limit: P_int^2 <= k_i E
             cp.SOC(ek + k_i, cp.vstack([2.0 * self.p_int, ek - k_i]), axis=0),
+            *(
+                []
+                if sc_scale is None or fixed_scale
+                else [cp.abs(self.p_int) <= np.sqrt(k_i_unit * sc.energy_upper_j / E0)]
+            ),
             self.p_int <= ek * (E0 / (rc * P0)),
             # converter: P_cv <= g_hat(P_sc), SC-side range, rating
             self.p_sc >= psc_lo / P0,
@@ -192,7 +217,9 @@ class Relaxation:
             keep = (rows >= start) & (rows < start + n)
             rows, a_j, b_j = rows[keep] - start, a_j[keep], b_j[keep]
             cons.append(self.q[rows] >= cp.multiply(a_j, self.p_sc[rows]) + b_j / P0)
+        if self.joint and sc_scale is None:
             # the same in the SC internal power, the SC's loss at its largest energy (2b')
+            window = (start, start + n) if block else None
             rows, a_j, b_j = joint_envelope(problem, eps_w=INTERNAL_EPS_W,
                                             upper_bound_J=upper_bound_J,
                                             coordinate="internal", stages=window)  # fmt: skip
