@@ -102,7 +102,8 @@ def test_the_minorant_lies_under_the_wear_rate_and_touches_its_envelope():
 def test_the_objective_adds_the_weighted_wear_and_the_bound_holds_at_every_weight():
     """J = E_chem + w wear (c_I = 0 here): the objective of every result is its chemical energy
     plus w times its wear, and the certified bound (with the wear's minorant) lies below every
-    feasible method's objective and random plans, from w = 0 to 100 times the economic weight."""
+    feasible method's objective and random plans, at 0, 10 and 100 times the economic weight
+    (tests/test_pareto.py has five weights on two scenarios)."""
     from emsopt.ageing import economic_wear_weight
     from emsopt.methods.convex import lower_bound
 
@@ -112,7 +113,7 @@ def test_the_objective_adds_the_weighted_wear_and_the_bound_holds_at_every_weigh
     energy_kwh = float(battery.ocv(0.5)) * battery.capacity_ah / 1000.0
     assert w_econ == pytest.approx(150.0 * energy_kwh / 20.0 / (0.25 / 3.6e6), rel=1e-12)
     rng = np.random.default_rng(3)
-    for factor in (0.0, 1.0, 10.0, 100.0):
+    for factor in (0.0, 10.0, 100.0):
         w = factor * w_econ
         problem = scenario.with_overrides({"wear_weight_j_per_pct": w}).problem()
         lb = lower_bound(problem)

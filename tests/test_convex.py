@@ -67,7 +67,15 @@ def bound_and_results(scenario):
     return _bounds[scenario]
 
 
-@pytest.mark.parametrize("scenario", emsopt.bundled_scenarios(long=False))
+# the two car scenarios (46 s and 41 s of the default run on the 2-core EPYC of 2026-12-21)
+# run with the slow tests; the seeded family checks the same claim on 20 problems by default
+SLOW_SCENARIOS = ("car-wltc", "car-udds")
+
+
+@pytest.mark.parametrize("scenario", [
+    pytest.param(s, marks=pytest.mark.slow) if s in SLOW_SCENARIOS else s
+    for s in emsopt.bundled_scenarios(long=False)
+])  # fmt: skip
 def test_the_bound_holds_for_every_feasible_method(scenario):
     prob, comp = bound_and_results(scenario)
     lb = comp["convex"].lower_bound_J
