@@ -279,8 +279,6 @@ def cmd_bound(args):
               f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
         out.update(bound_J=value, status=status, method="monolithic", plain=bool(args.plain))
     else:
-        import numpy as np
-
         from .cluster import dask_client
         from .methods.convex.blocks import DEFAULT_OVERLAP_STAGES, block_bound
 
@@ -289,10 +287,11 @@ def cmd_bound(args):
             b = block_bound(problem, block_stages=args.blocks, overlap_stages=overlap,
                             client=client)  # fmt: skip
         where = args.scheduler or f"{args.workers} local workers"
+        prices = (f"; d(optimum)/d(SC energy) at the cuts {b.prices.min():.4f} to "
+                  f"{b.prices.max():.4f} J/J" if b.prices.size else "; one block")  # fmt: skip
         print(f"bound: {b.value_J / 3.6e6:.6f} kWh by {b.cuts.size + 1} blocks of at most "
               f"{args.blocks} stages on {where} in {time.perf_counter() - t0:.1f} s "
-              f"(upper bound {b.upper_bound_J / 3.6e6:.6f} kWh; SC energy's price at the cuts "
-              f"{np.min(b.prices, initial=0):.4f} to {np.max(b.prices, initial=0):.4f} J/J)")  # fmt: skip
+              f"(upper bound {b.upper_bound_J / 3.6e6:.6f} kWh{prices})")  # fmt: skip
         out.update(bound_J=b.value_J, status=",".join(sorted(set(b.statuses))),
                    method="blocks", blocks=b.cuts.size + 1, cuts=b.cuts.tolist(),
                    prices=b.prices.tolist(), z_prices=b.z_prices.tolist(),

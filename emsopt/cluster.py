@@ -18,6 +18,13 @@ def dask_client(scheduler: str | None = None, workers: int = 2, what: str = "ems
     be reached (InvalidParameterError)."""
     from dask.distributed import Client, LocalCluster
 
+    from .sweep import MAX_WORKERS
+
+    if not scheduler and (isinstance(workers, bool) or not isinstance(workers, int)
+                          or not 1 <= workers <= MAX_WORKERS):  # fmt: skip
+        raise InvalidParameterError(
+            f"{what}: workers={workers!r}; valid: 1 to {MAX_WORKERS} local processes"
+        )
     cluster = None
     if scheduler:
         try:

@@ -82,3 +82,37 @@ def test_cones_it_does_not_compile_are_refused():
     prob = cp.Problem(cp.Minimize(a @ x), [cp.sum(cp.exp(x)) <= 1.0])
     with pytest.raises(NotCompilable, match="cones"):
         CompiledProgram(prob, "CLARABEL")
+
+
+def test_a_program_that_is_not_dpp_is_refused_not_frozen():
+    """Review finding: cvxpy folds the Parameters of a program that is not DPP into its data once;
+    read off, they would stay frozen at their first values. Refused instead (mpc then uses cvxpy)."""
+    a = cp.Parameter(value=1.0)
+    x = cp.Variable(2)
+    prob = cp.Problem(cp.Minimize(cp.sum(x)), [a * a * x >= 0.5])
+    assert not prob.is_dpp()
+    with pytest.raises(NotCompilable, match="not DPP"):
+        CompiledProgram(prob, "CLARABEL")
+
+
+def test_a_parameter_without_a_value_is_refused():
+    prob, (a, b, h), _ = _socp()
+    a.value, b.value = np.ones(6), np.zeros(6)  # h has none
+    with pytest.raises(NotCompilable, match="without a value"):
+        CompiledProgram(prob, "CLARABEL")
+
+
+def test_the_map_is_stored_sparse():
+    """T holds its nonzeros only: on mpc's cone program at 100 program stages the dense map
+    would be 24 MB (review finding), its nonzeros about 7,400."""
+    import emsopt
+    from emsopt.methods.convex import Relaxation
+
+    p = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    st = p.stages
+    prog = Relaxation(p, 40, parametric=True)
+    prog.set_data(st.P_D[:40], st.brake_cap[:40], st.dt[:40], p.e_sc_initial,
+                  p.e_sc_terminal_min, 1e-6)  # fmt: skip
+    fast = CompiledProgram(prog.cp_problem, "CLARABEL")
+    assert fast.T.nnz < 0.01 * fast.T.shape[0] * fast.T.shape[1]
+    assert fast.solve() == "optimal"

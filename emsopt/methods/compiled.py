@@ -24,6 +24,8 @@ import numpy as np
 
 from ..errors import SolverError
 
+MAX_PROBE_ENTRIES = 5e7  # Parameter entries x data read off cvxpy at most (about 1 minute)
+
 
 class NotCompilable(Exception):
     """The program (or this cvxpy) cannot be compiled into solver data here."""
@@ -44,6 +46,10 @@ class CompiledProgram:
         self.problem, self.solver_name = cp_problem, solver
         self.settings = dict(settings or {})
         self.reuse = reuse
+        if not cp_problem.is_dpp():
+            # cvxpy would fold the Parameters' values into the data once: frozen, not updated
+            raise NotCompilable("the program is not DPP (its data are not affine in its "
+                                "Parameters)")  # fmt: skip
         try:
             data, _, _ = cp_problem.get_problem_data(solver)
             prog = data[s.PARAM_PROB]
@@ -59,12 +65,23 @@ class CompiledProgram:
             raise NotCompilable("OSQP takes zero and nonnegative cones only")
         if self.dims.exp or self.dims.psd or self.dims.p3d or self.dims.pnd:
             raise NotCompilable("only zero, nonnegative and second-order cones are compiled")
+        self.prog = prog
         size = prog.total_param_size
         params = {p.id: p for p in cp_problem.parameters()}
+        if set(params) - set(cols) or set(cols) - set(params) - {CONSTANT_ID}:
+            raise NotCompilable("the compiled program's Parameters are not the problem's")
+        missing = [p.name() for p in params.values() if p.value is None]
+        if missing:
+            raise NotCompilable(f"Parameters without a value: {', '.join(missing)}")
+        length = len(self._apply(None, zero_offset=False)[0])
+        if (size + 1) * length > MAX_PROBE_ENTRIES:
+            raise NotCompilable(
+                f"{size} Parameter entries x {length} data: reading the map would take more "
+                f"than {MAX_PROBE_ENTRIES:.0e} evaluations"
+            )
         self.params = [(params[pid], col) for pid, col in cols.items() if pid != CONSTANT_ID]
         self.theta = np.zeros(size + 1)
         self.theta[-1] = 1.0
-        self.prog = prog
 
         # T column by column: each Parameter entry alone, then the constant
         columns, pattern = [], None
@@ -80,25 +97,30 @@ class CompiledProgram:
                     pattern = pat
                 elif not _same(pattern, pat):
                     raise NotCompilable("the sparsity pattern changes with the Parameters")
-                columns.append((col + j, vec))
+                nz = np.flatnonzero(vec)
+                columns.append((col + j, nz, vec[nz]))
         vec, pat = self._apply(zeros, zero_offset=False)
         if pattern is not None and not _same(pattern, pat):
             raise NotCompilable("the sparsity pattern changes with the Parameters")
         pattern = pat
-        columns.append((size, vec))
+        nz = np.flatnonzero(vec)
+        columns.append((size, nz, vec[nz]))
         import scipy.sparse as sp
 
-        dense = np.zeros((columns[0][1].size, size + 1))
-        for j, vec in columns:
-            dense[:, j] = vec
-        self.T = sp.csr_matrix(dense)
+        # T from each column's nonzeros (its memory: T's own, not data x Parameters)
+        rows_t, cols_t, vals_t = [], [], []
+        for j, nz, vals in columns:
+            rows_t.append(nz)
+            cols_t.append(np.full(nz.size, j))
+            vals_t.append(vals)
+        self.T = sp.csr_matrix((np.concatenate(vals_t), (np.concatenate(rows_t),
+                                np.concatenate(cols_t))), shape=(length, size + 1))  # fmt: skip
         self._layout(pattern)
         # the check: T theta against cvxpy at the Parameters' current values
-        if all(p.value is not None for p, _ in self.params):
-            ref, _ = self._apply(None, zero_offset=False)
-            got = self.T @ self._theta()
-            if not np.allclose(got, ref, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(ref).max())):
-                raise NotCompilable("the affine map read off cvxpy does not reproduce its data")
+        ref, _ = self._apply(None, zero_offset=False)
+        got = self.T @ self._theta()
+        if not np.allclose(got, ref, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(ref).max())):
+            raise NotCompilable("the affine map read off cvxpy does not reproduce its data")
         self.solver = self.cones = None
         self.last = None
         self.status = None
@@ -226,6 +248,7 @@ class CompiledProgram:
         self.last = self.solver.solve(raise_error=False)
         self.solver_s = time.perf_counter() - t1
         self.status = OSQP.STATUS_MAP.get(self.last.info.status_val, "solver_error")
+        self.last_status = self.last.info.status
         self.x = self.last.x
         return self.status
 
@@ -255,6 +278,7 @@ class CompiledProgram:
         self.solver_s = time.perf_counter() - t1
         self.last = sol
         self.status = CLARABEL.STATUS_MAP.get(str(sol.status), "solver_error")
+        self.last_status = sol.status
         self.x = np.asarray(sol.x) if sol.x is not None else None
         return self.status
 

@@ -213,6 +213,9 @@ class MPCPolicy(Policy):
         t0 = time.perf_counter()
         if self.compiled is not None:
             status = self.compiled.solve()
+            if status == "solver_error":  # as cvxpy raises it: not the horizon's infeasibility
+                raise SolverError(f"mpc: solver {self.solver} failed (status "
+                                  f"{self.compiled.last_status!s})")  # fmt: skip
             self.step_s.append(time.perf_counter() - t0)
             self.solver_s.append(self.compiled.solver_s)
             self.overhead_s.append(self.step_s[-1] - self.compiled.solver_s)

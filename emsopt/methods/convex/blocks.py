@@ -40,7 +40,9 @@ class BlockBound:
     cuts : numpy.ndarray
         The stage index of each cut (where one block ends and the next starts).
     prices : numpy.ndarray
-        The price [J/J] of SC energy at each cut, read off the overlapping programs.
+        The price [J/J] of SC energy at each cut, read off the overlapping programs: the
+        derivative of the optimum with respect to it (negative where SC energy saves battery
+        energy).
     z_prices : numpy.ndarray
         The price [J/J] of the chemical energy drawn before each cut (the battery's loss
         majorant depends on it, formulations/convex.md 2.5).
@@ -74,11 +76,12 @@ def cut_points(n: int, block_stages: int, multiple_of: int = 1) -> np.ndarray:
 
 
 def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_up, solver):
-    """The values [J/J] of one more joule of SC energy at stages k0 and k1 and of one more
-    joule of chemical energy drawn before them, estimated by the relaxation alone (without the
-    joint envelope: five times cheaper) on stages k0 - overlap .. k1 + overlap - 1, ends free:
-    minus the multipliers of the SC energy balance and of the chemical energy's sum there.
-    (lam_k0, lam_k1, mu_k0, mu_k1); a value at the route's start or end is 0."""
+    """The derivatives [J/J] of the optimum with respect to the SC energy at stages k0 and k1
+    and to the chemical energy drawn before them (minus the value of one more joule there:
+    about -1 for the SC's), estimated by the joint program on stages k0 - overlap .. k1 +
+    overlap - 1, ends free: minus the multipliers of the SC energy balance and of the
+    chemical energy's sum there. (lam_k0, lam_k1, mu_k0, mu_k1); 0 at the route's start or
+    end."""
     a0, a1 = max(k0 - overlap, 0), min(k1 + overlap, problem.n)
     relax = Relaxation(problem, a1 - a0, start=a0, block=True, joint=True,
                        upper_bound_J=upper_bound_J,

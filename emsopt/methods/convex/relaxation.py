@@ -318,7 +318,10 @@ class Relaxation:
             "converter_W": float(np.max(cv_slack)),
             "battery_W": float(np.max(bat_slack)),
             "converter_J": float(
-                np.sum(np.maximum(cv_slack, 0) * self.problem.stages.dt[: self.n])
+                np.sum(
+                    np.maximum(cv_slack, 0)
+                    * self.problem.stages.dt[self.start : self.start + self.n]
+                )
             ),
         }
 
