@@ -659,3 +659,53 @@ def comparison_figures(comp, methods=None) -> dict:
         "losses": losses_figure(comp),
         "tradeoff": tradeoff_figure(comp),
     }
+
+
+def sizing_figure(sizing, ax=None):
+    """The total cost against the SC bank's size (emsopt.Sizing.plot): the certified curve (no
+    policy of that size below it), dp's costs above it, the joint program's bound and its
+    continuous optimum.
+
+    Parameters
+    ----------
+    sizing : Sizing
+        What emsopt.size found.
+    ax : matplotlib.axes.Axes, optional
+        Draw into these axes (default: a new figure).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(6.4, 4.0), constrained_layout=True)
+    else:
+        fig = ax.figure
+    df = sizing.table
+    ax.plot(df["strings"], df["bound_total_eur"] / 1e3, "-", color="0.3",
+            label="certified bound at each size")  # fmt: skip
+    curve = df["bound_total_eur"].to_numpy() / 1e3
+    top = np.nanmax(np.r_[curve, df.get("dp_total_eur", curve) / 1e3])
+    floor = np.nanmin(curve) - 0.25 * max(top - np.nanmin(curve), 1e-9)
+    ax.fill_between(df["strings"], curve, floor, color="0.88", hatch="//",
+                    edgecolor="0.65", label="no policy of that size below")  # fmt: skip
+    ax.axhline(sizing.bound_eur / 1e3, color="0.3", linestyle=":",
+               label="the joint program's bound: no size below")  # fmt: skip
+    if "dp_total_eur" in df:
+        ok = df["dp_status"] == "ok"
+        ax.plot(df.loc[ok, "strings"], df.loc[ok, "dp_total_eur"] / 1e3, "o", color="C0",
+                label="dp (feasible, the plant's cost)")  # fmt: skip
+    ax.axvline(sizing.strings_continuous, color="C3", linestyle="--",
+               label=f"joint program's optimum, {sizing.strings_continuous:.2f} strings")  # fmt: skip
+    ax.set_ylim(floor, top + 0.1 * (top - floor))
+    ax.set_xlabel("SC strings in parallel")
+    ax.set_ylabel("total cost over the life [kEUR]")
+    s = sizing.settings
+    ax.set_title(f"{s['scenario']}: energy at {s['energy_price_eur_per_kwh']} EUR/kWh over "
+                 f"{s['trips']:.0f} trips + cells at {s['cell_price_eur']} EUR",
+                 fontsize=9)  # fmt: skip
+    ax.legend(fontsize=8)
+    return fig

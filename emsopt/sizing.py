@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from .ageing import ENERGY_PRICE_EUR_PER_KWH  # the energy's price: the ageing model's
 from .errors import EmsoptError, InfeasibleProblemError, InvalidParameterError
 
 #: Price of one SC cell [EUR]: assumption, a 3000 F 2.7 V cell bought in volume (distributors'
@@ -32,8 +33,6 @@ CELL_PRICE_EUR = 45.0
 #: The vehicle's life [km]: assumption, a city bus at 60,000 km a year for 12 years (UITP's
 #: typical urban bus: 50,000 to 70,000 km a year, 12 to 15 years).
 LIFE_KM = 720_000.0
-#: Price of the energy [EUR/kWh]: the ageing model's (emsopt.ageing).
-from .ageing import ENERGY_PRICE_EUR_PER_KWH  # noqa: E402
 
 MAX_STRINGS = 64  # the most strings a range may reach (each a problem dp solves)
 DP_CHOICES = ("neighbours", "range", "none")
@@ -113,37 +112,9 @@ class Sizing:
         matplotlib.figure.Figure
             The figure.
         """
-        import matplotlib.pyplot as plt
+        from .figures import sizing_figure
 
-        if ax is None:
-            fig, ax = plt.subplots(figsize=(6.4, 4.0), constrained_layout=True)
-        else:
-            fig = ax.figure
-        df = self.table
-        ax.plot(df["strings"], df["bound_total_eur"] / 1e3, "-", color="0.3",
-                label="certified bound at each size")  # fmt: skip
-        curve = df["bound_total_eur"].to_numpy() / 1e3
-        top = np.nanmax(np.r_[curve, df.get("dp_total_eur", curve) / 1e3])
-        floor = np.nanmin(curve) - 0.25 * max(top - np.nanmin(curve), 1e-9)
-        ax.fill_between(df["strings"], curve, floor, color="0.88", hatch="//",
-                        edgecolor="0.65", label="no policy of that size below")  # fmt: skip
-        ax.axhline(self.bound_eur / 1e3, color="0.3", linestyle=":",
-                   label="the joint program's bound: no size below")  # fmt: skip
-        if "dp_total_eur" in df:
-            ok = df["dp_status"] == "ok"
-            ax.plot(df.loc[ok, "strings"], df.loc[ok, "dp_total_eur"] / 1e3, "o", color="C0",
-                    label="dp (feasible, the plant's cost)")  # fmt: skip
-        ax.axvline(self.strings_continuous, color="C3", linestyle="--",
-                   label=f"joint program's optimum, {self.strings_continuous:.2f} strings")  # fmt: skip
-        ax.set_ylim(floor, top + 0.1 * (top - floor))
-        ax.set_xlabel("SC strings in parallel")
-        ax.set_ylabel("total cost over the life [kEUR]")
-        s = self.settings
-        ax.set_title(f"{s['scenario']}: energy at {s['energy_price_eur_per_kwh']} EUR/kWh over "
-                     f"{s['trips']:.0f} trips + cells at {s['cell_price_eur']} EUR",
-                     fontsize=9)  # fmt: skip
-        ax.legend(fontsize=8)
-        return fig
+        return sizing_figure(self, ax)
 
 
 def _positive(name, value, strict=True):

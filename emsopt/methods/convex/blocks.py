@@ -23,7 +23,7 @@ import numpy as np
 
 from ...errors import InvalidParameterError
 from .band import chemical_energy_bounds
-from .relaxation import E0, Relaxation, _bound
+from .relaxation import Relaxation, _bound
 
 DEFAULT_BLOCK_STAGES = 2000
 DEFAULT_OVERLAP_STAGES = 300
@@ -220,4 +220,4 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
     )  # fmt: skip
 
 
-__all__ = ["BlockBound", "block_bound", "cut_points", "E0"]
+__all__ = ["BlockBound", "block_bound", "cut_points"]
