@@ -2,7 +2,10 @@
 on 2 local Dask workers, on bus-sort2 and bus-vecto-urban (target: under 30 s on 2 cores), then
 the certified curve and dp at every size of 1..8 strings (the check: the optimum within one
 string of dp's best, the curve below dp). Cells at 1.5 EUR (the optimum inside the range; at
-the default 45 EUR one string wins).
+the default 45 EUR one string wins). Then both stores sized together (item 3): SC 1..4 and
+battery 1..3 strings at 45 EUR/kWh of battery (a string of the thesis bus 3,464 EUR; at the
+default 150 EUR/kWh one string wins), the joint program and dp at the neighbours' pairs, then
+dp at every pair.
 """
 
 from __future__ import annotations
@@ -33,6 +36,27 @@ def main():
                   f"{full.best_strings}, |optimum - best| = "
                   f"{abs(full.strings_continuous - full.best_strings):.2f} strings, the curve "
                   f"below dp at every size: {below}; dp above the curve by "
+                  f"{((t.dp_total_eur - t.bound_total_eur) / t.dp_total_eur * 100).max():.3f} % "
+                  "at most")  # fmt: skip
+        for name in ("bus-sort2", "bus-vecto-urban"):
+            opts = {"strings": (1, 4), "battery_strings": (1, 3), "cell_price_eur": 1.5,
+                    "battery_price_eur_per_kwh": 45.0, "client": client}  # fmt: skip
+            t0 = time.perf_counter()
+            z = emsopt.size(name, curve=False, **opts)
+            secs = time.perf_counter() - t0
+            print(f"{name}, SC and battery: joint program + dp at the pairs of neighbours "
+                  f"{z.neighbours} x {z.battery_neighbours}: {secs:.1f} s (joint "
+                  f"{z.seconds['joint']:.1f} s, curve {z.seconds['curve']:.1f} s, dp "
+                  f"{z.seconds['dp']:.1f} s); optimum {z.strings_continuous:.3f} SC and "
+                  f"{z.battery_strings_continuous:.3f} battery strings, dp's best "
+                  f"({z.best_strings}, {z.best_battery_strings})")  # fmt: skip
+            t0 = time.perf_counter()
+            full = emsopt.size(name, dp="range", **opts)
+            t = full.table
+            below = bool((t.bound_total_eur <= t.dp_total_eur).all())
+            print(f"   the check over 1..4 x 1..3 ({time.perf_counter() - t0:.1f} s): dp's best "
+                  f"({full.best_strings}, {full.best_battery_strings}), the curve below dp at "
+                  f"every pair: {below}; dp above the curve by "
                   f"{((t.dp_total_eur - t.bound_total_eur) / t.dp_total_eur * 100).max():.3f} % "
                   "at most")  # fmt: skip
 

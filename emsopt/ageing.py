@@ -240,8 +240,8 @@ def economic_wear_weight(battery, pack_price_eur_per_kwh: float = PACK_PRICE_EUR
             raise InvalidParameterError(
                 f"economic_wear_weight: {name}={v!r}; valid is a number > 0"
             )
-    energy_kwh = float(battery.ocv(0.5)) * battery.capacity_ah / 1000.0
-    eur_per_pct = pack_price_eur_per_kwh * energy_kwh / battery.cycle_life.end_of_life_loss_pct
+    eur_per_pct = (pack_price_eur_per_kwh * battery.nominal_energy_kwh
+                   / battery.cycle_life.end_of_life_loss_pct)  # fmt: skip
     return eur_per_pct / (energy_price_eur_per_kwh / 3.6e6)
 
 

@@ -146,6 +146,12 @@ class Battery:
         return self.cycle_life.wear_pct(current_a, dt_s, self.capacity_ah)
 
     @property
+    def nominal_energy_kwh(self) -> float:
+        """Pack nominal energy [kWh]: the capacity times the open-circuit voltage at SoC 0.5
+        (what a pack's price per kWh refers to)."""
+        return float(self.ocv(0.5)) * self.capacity_ah / 1000.0
+
+    @property
     def capacity_as(self) -> float:
         """Pack capacity [A s] (= 3600 Q_Ah)."""
         return 3600.0 * self.capacity_ah

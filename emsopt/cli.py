@@ -310,20 +310,26 @@ def cmd_size(args):
     from .scenario import load_scenario
     from .sizing import size
 
-    lo, sep, hi = (args.strings or "").partition(":")
-    try:
-        rng = (int(lo), int(hi))
-        if not sep:
-            raise ValueError
-    except ValueError:
-        raise InvalidParameterError(
-            f"--strings: got {args.strings!r}; valid: LOW:HIGH, e.g. 1:8"
-        ) from None
+    def strings(flag, text):
+        lo, sep, hi = (text or "").partition(":")
+        try:
+            if not sep:
+                raise ValueError
+            return (int(lo), int(hi))
+        except ValueError:
+            raise InvalidParameterError(
+                f"{flag}: got {text!r}; valid: LOW:HIGH, e.g. 1:8"
+            ) from None
+
+    rng = strings("--strings", args.strings)
     for flag in ("csv", "plot"):
         _check_output(getattr(args, flag), f"--{flag}")
     scenario = load_scenario(args.scenario, _pairs(args.set, "--set"))
     opts = {"strings": rng, "dp": args.dp, "curve": not args.no_curve}
-    for key in ("trips", "life_km", "energy_price_eur_per_kwh", "cell_price_eur"):
+    if args.battery_strings is not None:
+        opts["battery_strings"] = strings("--battery-strings", args.battery_strings)
+    for key in ("trips", "life_km", "energy_price_eur_per_kwh", "cell_price_eur",
+                "battery_price_eur_per_kwh"):  # fmt: skip
         if getattr(args, key) is not None:
             opts[key] = getattr(args, key)
     parallel = args.scheduler or args.workers > 1
@@ -339,10 +345,19 @@ def cmd_size(args):
     print(f"{st['scenario']}: {st['trips']:.0f} trips, energy at "
           f"{st['energy_price_eur_per_kwh']} EUR/kWh, cells at {st['cell_price_eur']} EUR "
           f"({st['cells_series']} a string)")  # fmt: skip
+    if z.battery_strings_continuous is not None:
+        print(f"battery: {st['battery_string_kwh']:.1f} kWh a string at "
+              f"{st['battery_price_eur_per_kwh']} EUR/kWh ({st['battery_string_eur']:.0f} EUR)")  # fmt: skip
     print(z.format_table())
     best = f"; dp's best {z.best_strings} strings" if z.best_strings is not None else ""
+    battery = ""
+    if z.battery_strings_continuous is not None:
+        battery = (f" and {z.battery_strings_continuous:.3f} battery strings (neighbours "
+                   f"{', '.join(map(str, z.battery_neighbours))})")  # fmt: skip
+        if z.best_battery_strings is not None:
+            best += f" and {z.best_battery_strings} battery strings"
     print(f"joint program: {z.strings_continuous:.3f} strings (integer neighbours "
-          f"{', '.join(map(str, z.neighbours))}), certified total cost >= "
+          f"{', '.join(map(str, z.neighbours))}){battery}, certified total cost >= "
           f"{z.bound_eur / 1e3:.3f} kEUR for every size{best}; {z.seconds['total']:.1f} s")  # fmt: skip
     if args.csv:
         z.to_pandas().to_csv(_make_folder(args.csv), index=False)
@@ -546,11 +561,18 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--json", help="write the bound and how it was made as JSON")
     pb.set_defaults(func=cmd_bound)
 
-    pz = sub.add_parser("size", help="size the SC bank's strings in parallel with the energy "
-                        "management: one convex program, checked by dp")  # fmt: skip
+    pz = sub.add_parser("size", help="size the SC bank's strings in parallel (and the "
+                        "battery's) with the energy management: one convex program, checked "
+                        "by dp")  # fmt: skip
     scenario_args(pz)
     pz.add_argument("--strings", default="1:8", metavar="LOW:HIGH",
                     help="the range of strings in parallel (default 1:8)")  # fmt: skip
+    pz.add_argument("--battery-strings", dest="battery_strings", metavar="LOW:HIGH",
+                    help="size the battery's strings in parallel too, over this range (each "
+                    "string keeps its cells' current limits; default: the scenario's battery)")  # fmt: skip
+    pz.add_argument("--battery-price", dest="battery_price_eur_per_kwh", type=float,
+                    help="price of the battery [EUR/kWh of nominal energy] (default 150), with "
+                    "--battery-strings")  # fmt: skip
     pz.add_argument("--trips", type=float, help="trips of the route over the vehicle's life "
                     "(default: --life-km over the route's length)")  # fmt: skip
     pz.add_argument("--life-km", dest="life_km", type=float,

@@ -664,7 +664,8 @@ def comparison_figures(comp, methods=None) -> dict:
 def sizing_figure(sizing, ax=None):
     """The total cost against the SC bank's size (emsopt.Sizing.plot): the certified curve (no
     policy of that size below it), dp's costs above it, the joint program's bound and its
-    continuous optimum.
+    continuous optimum; where the battery's strings were sized too, one curve per battery
+    size, in its colour.
 
     Parameters
     ----------
@@ -685,27 +686,41 @@ def sizing_figure(sizing, ax=None):
     else:
         fig = ax.figure
     df = sizing.table
-    ax.plot(df["strings"], df["bound_total_eur"] / 1e3, "-", color="0.3",
-            label="certified bound at each size")  # fmt: skip
+    sized_b = "battery_strings" in df
     curve = df["bound_total_eur"].to_numpy() / 1e3
-    top = np.nanmax(np.r_[curve, df.get("dp_total_eur", curve) / 1e3])
-    floor = np.nanmin(curve) - 0.25 * max(top - np.nanmin(curve), 1e-9)
-    ax.fill_between(df["strings"], curve, floor, color="0.88", hatch="//",
-                    edgecolor="0.65", label="no policy of that size below")  # fmt: skip
+    finite = curve[np.isfinite(curve)]
+    dp_costs = df["dp_total_eur"].to_numpy() / 1e3 if "dp_total_eur" in df else finite
+    top = np.nanmax(np.r_[finite, dp_costs[np.isfinite(dp_costs)]])
+    floor = np.nanmin(finite) - 0.25 * max(top - np.nanmin(finite), 1e-9)
+    groups = df.groupby("battery_strings") if sized_b else [(None, df)]
+    dp_label = "dp (feasible, the plant's cost)"
+    for i, (nb, part) in enumerate(groups):
+        colour = f"C{i}" if sized_b else "0.3"
+        label = f"{nb} battery strings: certified bound" if sized_b else (
+            "certified bound at each size")  # fmt: skip
+        ax.plot(part["strings"], part["bound_total_eur"] / 1e3, "-", color=colour, label=label)
+        if not sized_b:
+            ax.fill_between(part["strings"], part["bound_total_eur"] / 1e3, floor, color="0.88",
+                            hatch="//", edgecolor="0.65", label="no policy of that size below")  # fmt: skip
+        ok = part["dp_status"] == "ok" if "dp_status" in part else part["strings"] < 0
+        if ok.any():
+            ax.plot(part.loc[ok, "strings"], part.loc[ok, "dp_total_eur"] / 1e3, "o",
+                    color=f"C{i}" if sized_b else "C0", label=dp_label)  # fmt: skip
+            dp_label = "_"  # one legend entry (in each curve's colour)
     ax.axhline(sizing.bound_eur / 1e3, color="0.3", linestyle=":",
                label="the joint program's bound: no size below")  # fmt: skip
-    if "dp_total_eur" in df:
-        ok = df["dp_status"] == "ok"
-        ax.plot(df.loc[ok, "strings"], df.loc[ok, "dp_total_eur"] / 1e3, "o", color="C0",
-                label="dp (feasible, the plant's cost)")  # fmt: skip
-    ax.axvline(sizing.strings_continuous, color="C3", linestyle="--",
-               label=f"joint program's optimum, {sizing.strings_continuous:.2f} strings")  # fmt: skip
+    opt = f"joint program's optimum, {sizing.strings_continuous:.2f} strings"
+    if sized_b:
+        opt += f" (battery {sizing.battery_strings_continuous:.2f})"
+    ax.axvline(sizing.strings_continuous, color="C3", linestyle="--", label=opt)
     ax.set_ylim(floor, top + 0.1 * (top - floor))
     ax.set_xlabel("SC strings in parallel")
     ax.set_ylabel("total cost over the life [kEUR]")
     s = sizing.settings
-    ax.set_title(f"{s['scenario']}: energy at {s['energy_price_eur_per_kwh']} EUR/kWh over "
-                 f"{s['trips']:.0f} trips + cells at {s['cell_price_eur']} EUR",
-                 fontsize=9)  # fmt: skip
-    ax.legend(fontsize=8)
+    title = (f"{s['scenario']}: energy at {s['energy_price_eur_per_kwh']} EUR/kWh over "
+             f"{s['trips']:.0f} trips + cells at {s['cell_price_eur']} EUR")  # fmt: skip
+    if sized_b:
+        title += f"\n+ the battery at {s['battery_price_eur_per_kwh']} EUR/kWh"
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7 if sized_b else 8)
     return fig

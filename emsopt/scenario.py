@@ -44,6 +44,12 @@ SCHEMA = {
     "components": {
         "sc_cells_parallel": (int, "parallel strings of the SC bank (default: the vehicle's)"),
         "battery_cells_parallel": (int, "parallel strings of the battery (default: the vehicle's)"),
+        "battery_limits_per_string": (
+            bool,
+            "the battery's current limits scale with battery_cells_parallel from the "
+            "vehicle's (each string keeps its cells' rating; default false: the pack's "
+            "limits as the parameter set gives them)",
+        ),
     },
     "problem": {
         "soc_batt_initial": (float, "battery SoC at the start (fraction)"),
@@ -160,6 +166,44 @@ class Scenario:
             (data if section == "" else data.setdefault(section, {}))[name] = value
         return Scenario(data, self.base_dir, self.source)
 
+    def parameter_set(self):
+        """The vehicle's parameter set with the ``components`` overrides (the strings in
+        parallel, the battery's limits per string).
+
+        Returns
+        -------
+        ParameterSet
+            The set the scenario's powertrain is built from.
+
+        Raises
+        ------
+        InvalidParameterError
+            For a scenario without a vehicle or a value the parameter set refuses.
+        UnknownNameError
+            For an unknown vehicle.
+        """
+        from .parameters import load_parameter_set
+
+        vehicle = self.data.get("vehicle")
+        if not vehicle:
+            raise InvalidParameterError(f"scenario '{self.name}': no vehicle given")
+        vpath = Path(vehicle)
+        if vpath.suffix == ".toml" and not vpath.is_absolute() and self.base_dir is not None:
+            vehicle = str(self.base_dir / vpath)
+        params = load_parameter_set(vehicle)
+        comp = dict(self.data.get("components", {}))
+        keys = {"sc_cells_parallel": "supercapacitor.Cells in parallel [-]",
+                "battery_cells_parallel": "battery.Cells in parallel [-]"}  # fmt: skip
+        updates = {keys[k]: v for k, v in comp.items() if k in keys}
+        if comp.get("battery_limits_per_string") and "battery_cells_parallel" in comp:
+            # the pack's limits of the parameter set are its strings' together
+            ratio = comp["battery_cells_parallel"] / params["battery.Cells in parallel [-]"]
+            for lim in ("Maximum discharge current [A]", "Maximum charge current [A]"):
+                updates[f"battery.{lim}"] = params[f"battery.{lim}"] * ratio
+        if updates:
+            params = params.copy_with(updates)
+        return params
+
     def problem(self):
         """Build the PowerSplitProblem of this scenario.
 
@@ -187,22 +231,10 @@ class Scenario:
         InfeasibleProblemError
             Where no state of the stores can serve the route (the problem's static check).
         """
-        from .parameters import load_parameter_set
         from .problem import PowerSplitProblem
         from .stages import build_stages
 
-        vehicle = self.data.get("vehicle")
-        if not vehicle:
-            raise InvalidParameterError(f"scenario '{self.name}': no vehicle given")
-        vpath = Path(vehicle)
-        if vpath.suffix == ".toml" and not vpath.is_absolute() and self.base_dir is not None:
-            vehicle = str(self.base_dir / vpath)
-        params = load_parameter_set(vehicle)
-        comp = self.data.get("components", {})
-        keys = {"sc_cells_parallel": "supercapacitor.Cells in parallel [-]",
-                "battery_cells_parallel": "battery.Cells in parallel [-]"}  # fmt: skip
-        if comp:
-            params = params.copy_with({keys[k]: v for k, v in comp.items()})
+        params = self.parameter_set()
         powertrain = params.to_powertrain()
         route = self.route()
         disc = self.data.get("discretisation", {})

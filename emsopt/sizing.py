@@ -1,5 +1,5 @@
-"""size(): the SC bank's strings in parallel sized with the energy management, as one convex
-program, checked by dp (formulations/sizing.md; issue 18).
+"""size(): the SC bank's strings in parallel (and the battery's) sized with the energy
+management, as one convex program, checked by dp (formulations/sizing.md; issue 18).
 
 The number of strings n (each the bank's cells in series) is a continuous decision s = n /
 n_max in the relaxation of formulations/convex.md: the bank's energies (window, initial,
@@ -14,6 +14,11 @@ lower bound on the cost of every size and every policy, and its n the continuous
 At each integer size the same program with n fixed gives a certified bound on that size's
 cost (the curve); dp at the integer neighbours of the optimum and over the range gives
 feasible costs above the curve.
+
+The battery's strings in parallel m may be a second decision (``battery_strings``): its
+capacity, current limits and energies scale with m, its resistance falls as 1 / m, and the
+relaxation's battery terms are their perspectives, linear in m (formulations/sizing.md 5);
+each string costs the pack's price per kWh times its nominal energy.
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ import time
 
 import numpy as np
 
-from .ageing import ENERGY_PRICE_EUR_PER_KWH  # the energy's price: the ageing model's
+# the energy's and the battery's prices: the ageing model's
+from .ageing import ENERGY_PRICE_EUR_PER_KWH, PACK_PRICE_EUR_PER_KWH
 from .errors import EmsoptError, InfeasibleProblemError, InvalidParameterError
 
 #: Price of one SC cell [EUR]: assumption, a 3000 F 2.7 V cell bought in volume (distributors'
@@ -53,7 +59,8 @@ class Sizing:
     table : pandas.DataFrame
         One row per integer size: ``strings``, ``cells_eur``, ``bound_J`` (the route's
         certified bound at that size), ``bound_total_eur``, and where dp ran ``dp_J``,
-        ``dp_total_eur``, ``dp_status``.
+        ``dp_total_eur``, ``dp_status``; where the battery is sized, one row per pair of
+        sizes, with ``battery_strings`` and ``battery_eur`` (in the totals).
     best_strings : int or None
         The size of the least dp total cost (None where dp ran nowhere feasible).
     plan : Result or None
@@ -62,6 +69,12 @@ class Sizing:
         The prices, the life, the trips and the range.
     seconds : dict
         Wall time [s] of the joint program, the curve and dp.
+    battery_strings_continuous : float or None
+        The joint program's battery strings where they were sized (else None).
+    battery_neighbours : tuple of int
+        Their integer neighbours (empty where the battery was not sized).
+    best_battery_strings : int or None
+        The battery strings of dp's least total cost where they were sized.
     """
 
     strings_continuous: float
@@ -72,6 +85,9 @@ class Sizing:
     plan: object
     settings: dict
     seconds: dict
+    battery_strings_continuous: float | None = None
+    battery_neighbours: tuple = ()
+    best_battery_strings: int | None = None
 
     def to_pandas(self):
         """The table (one row per integer size).
@@ -126,26 +142,58 @@ def _positive(name, value, strict=True):
     return float(value)
 
 
-def _problem_at(scenario, strings):
-    """The scenario's problem with ``strings`` SC strings in parallel."""
-    return scenario.with_overrides({"sc_cells_parallel": int(strings)}).problem()
+def _range(name, value):
+    """(low, high) of a range of strings, checked."""
+    if (not isinstance(value, (tuple, list)) or len(value) != 2
+            or not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+                       for v in value)
+            or not 1 <= value[0] < value[1] <= MAX_STRINGS):  # fmt: skip
+        raise InvalidParameterError(
+            f"size: {name}={value!r}; valid: (low, high) integers, 1 <= low < high <= {MAX_STRINGS}"
+        )
+    return int(value[0]), int(value[1])
 
 
-def _dp_cost(scenario, strings, dp_options):
-    """(strings, objective [J] or None, status, Result or None) of dp at that size."""
+def _neighbours(x, lo, hi):
+    """The integer neighbours of x inside lo..hi (one where x is an integer or at an end)."""
+    a, b = int(math.floor(x + 1e-9)), int(math.ceil(x - 1e-9))
+    return tuple(sorted({max(min(a, hi), lo), max(min(b, hi), lo)}))
+
+
+def _problem_at(scenario, strings, battery_strings=None, wear_per_string=0.0):
+    """The scenario's problem with ``strings`` SC strings in parallel and, where given,
+    ``battery_strings`` battery strings, each string keeping its cells' current limits and the
+    wear weight (a price per % of the pack) ``wear_per_string`` [J per %] a string."""
+    over = {"sc_cells_parallel": int(strings)}
+    if battery_strings is not None:
+        over.update(battery_cells_parallel=int(battery_strings), battery_limits_per_string=True)
+        if wear_per_string > 0:
+            over["problem.wear_weight_j_per_pct"] = wear_per_string * int(battery_strings)
+    return scenario.with_overrides(over).problem()
+
+
+def _dp_cost(scenario, strings, battery_strings, wear_per_string, dp_options):
+    """((strings, battery strings), objective [J] or None, status, Result or None) of dp at
+    that size."""
     from .solve import solve
 
+    key = (strings, battery_strings)
     try:
-        r = solve(_problem_at(scenario, strings), "dp", **dp_options)
+        r = solve(_problem_at(scenario, strings, battery_strings, wear_per_string), "dp",
+                  **dp_options)  # fmt: skip
+    except InfeasibleProblemError as exc:
+        return key, None, f"infeasible: {' '.join(str(exc).split())[:200]}", None
     except EmsoptError as exc:
-        return strings, None, f"error: {' '.join(str(exc).split())[:200]}", None
-    return strings, (r.objective_J if r.feasible else None), r.status, r
+        return key, None, f"error: {' '.join(str(exc).split())[:200]}", None
+    return key, (r.objective_J if r.feasible else None), r.status, r
 
 
-def size(scenario, *, strings=(1, 8), trips=None, life_km=LIFE_KM,
+def size(scenario, *, strings=(1, 8), battery_strings=None, trips=None, life_km=LIFE_KM,
          energy_price_eur_per_kwh=ENERGY_PRICE_EUR_PER_KWH, cell_price_eur=CELL_PRICE_EUR,
-         dp="neighbours", dp_options=None, curve=True, client=None) -> Sizing:  # fmt: skip
-    """Size the SC bank's strings in parallel with the energy management (module doc).
+         battery_price_eur_per_kwh=PACK_PRICE_EUR_PER_KWH, dp="neighbours", dp_options=None,
+         curve=True, client=None) -> Sizing:  # fmt: skip
+    """Size the SC bank's strings in parallel (and the battery's) with the energy management
+    (module doc).
 
     Parameters
     ----------
@@ -153,7 +201,12 @@ def size(scenario, *, strings=(1, 8), trips=None, life_km=LIFE_KM,
         The scenario (its bank's cells in series and cell data are kept; its strings in
         parallel are what is sized), or a bundled scenario's name.
     strings : tuple of int, default (1, 8)
-        The range of strings in parallel, 1 <= low < high <= ``MAX_STRINGS``.
+        The range of SC strings in parallel, 1 <= low < high <= ``MAX_STRINGS``.
+    battery_strings : tuple of int, optional
+        The range of battery strings in parallel (same rules), sized together with the SC's
+        (formulations/sizing.md section 5): each string keeps its cells' current limits (the
+        scenario's pack limits over its strings) and the problem's wear weight, a price per %
+        of the pack, grows with the strings. Default: the scenario's battery, not sized.
     trips : float, optional
         Trips of the route over the vehicle's life (> 0); default ``life_km`` / the route's
         length.
@@ -163,6 +216,9 @@ def size(scenario, *, strings=(1, 8), trips=None, life_km=LIFE_KM,
         Price of the battery's energy [EUR/kWh] (> 0).
     cell_price_eur : float, default CELL_PRICE_EUR
         Price of one SC cell [EUR] (>= 0).
+    battery_price_eur_per_kwh : float, default PACK_PRICE_EUR_PER_KWH
+        Price of the battery [EUR per kWh of nominal energy] (>= 0), where its strings are
+        sized: a string costs this times its nominal energy.
     dp : str, default "neighbours"
         Where dp runs: "neighbours" (the continuous optimum's integer neighbours), "range"
         (every integer size of the range, the neighbours among them) or "none".
@@ -196,25 +252,25 @@ def size(scenario, *, strings=(1, 8), trips=None, life_km=LIFE_KM,
 
     t_all = time.perf_counter()
     scen = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    if (not isinstance(strings, (tuple, list)) or len(strings) != 2
-            or not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool)
-                       for v in strings)
-            or not 1 <= strings[0] < strings[1] <= MAX_STRINGS):  # fmt: skip
-        raise InvalidParameterError(
-            f"size: strings={strings!r}; valid: (low, high) integers, 1 <= low < high <= "
-            f"{MAX_STRINGS}"
-        )
-    n_lo, n_hi = int(strings[0]), int(strings[1])
+    n_lo, n_hi = _range("strings", strings)
+    sized_b = battery_strings is not None
+    b_lo, b_hi = _range("battery_strings", battery_strings) if sized_b else (None, None)
     if dp not in DP_CHOICES:
         raise InvalidParameterError(f"size: dp={dp!r}; valid: {', '.join(DP_CHOICES)}")
     price = _positive("energy_price_eur_per_kwh", energy_price_eur_per_kwh)
     cell = _positive("cell_price_eur", cell_price_eur, strict=False)
+    b_price = _positive("battery_price_eur_per_kwh", battery_price_eur_per_kwh, strict=False)
+    wear_per_string = 0.0
+    if sized_b:  # the scenario's wear weight is a price per % of its own pack
+        w = float(scen.data.get("problem", {}).get("wear_weight_j_per_pct", 0.0))
+        own = scen.parameter_set()["battery.Cells in parallel [-]"]
+        wear_per_string = w / own
+    what = f"{n_hi} SC strings" + (f" and {b_hi} battery strings" if sized_b else "")
     try:
-        top = _problem_at(scen, n_hi)
+        top = _problem_at(scen, n_hi, b_hi, wear_per_string)
     except InfeasibleProblemError as exc:
         raise InfeasibleProblemError(
-            f"size: even the largest bank of the range ({n_hi} strings) cannot serve the "
-            f"route: {exc}"
+            f"size: even the largest stores of the range ({what}) cannot serve the route: {exc}"
         ) from None
     if trips is None:
         length_m = float(np.sum(top.stages.ds)) if top.route is None else top.route.length_m
@@ -222,78 +278,108 @@ def size(scenario, *, strings=(1, 8), trips=None, life_km=LIFE_KM,
     trips = _positive("trips", trips)
     series = top.supercapacitor.cells_series
     eur_per_j = trips * price / 3.6e6  # the route's objective [J] in EUR over the life
-    # the program's objective is in MJ of the route; a string's cells in the same unit
+    string_eur = b_price * top.battery.nominal_energy_kwh / b_hi if sized_b else 0.0
+    # the program's objective is in MJ of the route; the strings' prices in the same unit
     cell_mj_per_scale = cell * series * n_hi / (eur_per_j * E0)
-
-    def program(scale):
-        relax = Relaxation(top, top.n, joint=True, sc_scale=scale,
-                           sc_scale_min=n_lo / n_hi)  # fmt: skip
-        return relax
+    string_mj_per_scale = string_eur * (b_hi or 0) / (eur_per_j * E0)
 
     # the joint program: the strings continuous
     t0 = time.perf_counter()
     s = cp.Variable(name="strings_over_max")
-    relax = program(s)
+    sb = cp.Variable(name="battery_strings_over_max") if sized_b else None
+    relax = Relaxation(top, top.n, joint=not sized_b, sc_scale=s, sc_scale_min=n_lo / n_hi,
+                       battery_scale=sb)  # fmt: skip
     objective = relax.cp_problem.objective.args[0] + cell_mj_per_scale * s
-    relax.cp_problem = cp.Problem(cp.Minimize(objective),
-                                  [*relax.cp_problem.constraints, s >= n_lo / n_hi, s <= 1.0])  # fmt: skip
+    box = [s >= n_lo / n_hi, s <= 1.0]
+    if sized_b:
+        objective = objective + string_mj_per_scale * sb
+        box += [sb >= b_lo / b_hi, sb <= 1.0]
+    relax.cp_problem = cp.Problem(cp.Minimize(objective), [*relax.cp_problem.constraints, *box])
     try:
         relax.solve()
     except InfeasibleProblemError:
         raise InfeasibleProblemError(
-            f"size: no SC bank of {n_lo} to {n_hi} strings can serve the route of "
-            f"'{top.name}' (the joint program is infeasible)"
+            f"size: no SC bank of {n_lo} to {n_hi} strings"
+            + (f" with a battery of {b_lo} to {b_hi} strings" if sized_b else "")
+            + f" can serve the route of '{top.name}' (the joint program is infeasible)"
         ) from None
     n_star = float(s.value) * n_hi
+    nb_star = float(sb.value) * b_hi if sized_b else None
     bound_eur = _bound(relax) * eur_per_j
-    lo_i, hi_i = int(math.floor(n_star + 1e-9)), int(math.ceil(n_star - 1e-9))
-    neighbours = tuple(sorted({max(min(lo_i, n_hi), n_lo), max(min(hi_i, n_hi), n_lo)}))
+    neighbours = _neighbours(n_star, n_lo, n_hi)
+    b_neighbours = _neighbours(nb_star, b_lo, b_hi) if sized_b else ()
     secs = {"joint": time.perf_counter() - t0}
 
-    # the curve: the same program at each integer size
+    # the curve: at each battery size, the SC-scaled program of that size's problem
     t0 = time.perf_counter()
     rows = []
     dp_sizes = list(range(n_lo, n_hi + 1)) if dp == "range" else list(neighbours)
-    for n in range(n_lo, n_hi + 1):
-        if not curve and n not in dp_sizes:
+    b_sizes = [None]
+    if sized_b:
+        b_sizes = list(range(b_lo, b_hi + 1)) if dp == "range" else list(b_neighbours)
+    for nb in range(b_lo, b_hi + 1) if sized_b else [None]:
+        if not curve and nb not in b_sizes:
             continue
-        fixed = program(n / n_hi)
         try:
-            fixed.solve()
-            b = _bound(fixed)
+            top_b = top if nb in (None, b_hi) else _problem_at(scen, n_hi, nb, wear_per_string)
         except InfeasibleProblemError:
+            top_b = None  # this battery cannot serve the route with any bank of the range
+        for n in range(n_lo, n_hi + 1):
+            if not curve and n not in dp_sizes:
+                continue
             b = math.inf  # no policy at this size: the bound is +inf
-        rows.append({"strings": n, "cells_eur": cell * series * n, "bound_J": b,
-                     "bound_total_eur": b * eur_per_j + cell * series * n})  # fmt: skip
+            if top_b is not None:
+                fixed = Relaxation(top_b, top_b.n, joint=True, sc_scale=n / n_hi,
+                                   sc_scale_min=n_lo / n_hi)  # fmt: skip
+                try:
+                    fixed.solve()
+                    b = _bound(fixed)
+                except InfeasibleProblemError:
+                    pass
+            row = {"strings": n}
+            if sized_b:
+                row |= {"battery_strings": nb, "battery_eur": string_eur * nb}
+            row |= {"cells_eur": cell * series * n, "bound_J": b,
+                    "bound_total_eur": b * eur_per_j + cell * series * n
+                    + (string_eur * nb if sized_b else 0.0)}  # fmt: skip
+            rows.append(row)
     table = pd.DataFrame(rows)
     secs["curve"] = time.perf_counter() - t0
 
-    # dp: every size of the range (the neighbours among them)
-    best, plan = None, None
+    # dp: at the neighbours (or over the range), every pair where both are sized
+    best, best_b, plan = None, None, None
     if dp != "none":
         t0 = time.perf_counter()
         opts = dict(dp_options or {})
         opts.setdefault("progress", False)
-        sizes = dp_sizes
+        pairs = [(n, nb) for nb in b_sizes for n in dp_sizes]
+        args = [(scen, n, nb, wear_per_string, opts) for n, nb in pairs]
         if client is None:
-            out = [_dp_cost(scen, n, opts) for n in sizes]
+            out = [_dp_cost(*a) for a in args]
         else:
-            out = client.gather([client.submit(_dp_cost, scen, n, opts, pure=False)
-                                 for n in sizes])  # fmt: skip
-        by = {n: (j, st, r) for n, j, st, r in out}
-        table["dp_J"] = [by[n][0] if n in by and by[n][0] is not None else np.nan
-                         for n in table.strings]  # fmt: skip
-        table["dp_status"] = [by[n][1] if n in by else "not run" for n in table.strings]
-        table["dp_total_eur"] = table["dp_J"] * eur_per_j + table["cells_eur"]
+            out = client.gather([client.submit(_dp_cost, *a, pure=False) for a in args])
+        by = {key: (j, st, r) for key, j, st, r in out}
+        keys = list(zip(table.strings, table.battery_strings if sized_b else [None] * len(table)))
+        table["dp_J"] = [by[k][0] if k in by and by[k][0] is not None else np.nan for k in keys]
+        table["dp_status"] = [by[k][1] if k in by else "not run" for k in keys]
+        table["dp_total_eur"] = (table["dp_J"] * eur_per_j + table["cells_eur"]
+                                 + (table["battery_eur"] if sized_b else 0.0))  # fmt: skip
         feasible = table[table["dp_status"] == "ok"]
         if len(feasible):
-            best = int(feasible.loc[feasible["dp_total_eur"].idxmin(), "strings"])
-            plan = by[best][2]
+            row = feasible.loc[feasible["dp_total_eur"].idxmin()]
+            best = int(row["strings"])
+            best_b = int(row["battery_strings"]) if sized_b else None
+            plan = by[(best, best_b)][2]
         secs["dp"] = time.perf_counter() - t0
     secs["total"] = time.perf_counter() - t_all
     settings = {"scenario": scen.name, "strings": (n_lo, n_hi), "trips": trips,
                 "energy_price_eur_per_kwh": price, "cell_price_eur": cell,
                 "cells_series": series}  # fmt: skip
+    if sized_b:
+        settings |= {"battery_strings": (b_lo, b_hi), "battery_price_eur_per_kwh": b_price,
+                     "battery_string_eur": string_eur,
+                     "battery_string_kwh": top.battery.nominal_energy_kwh / b_hi}  # fmt: skip
     return Sizing(strings_continuous=n_star, neighbours=neighbours, bound_eur=bound_eur,
                   table=table, best_strings=best, plan=plan, settings=settings,
-                  seconds=secs)  # fmt: skip
+                  seconds=secs, battery_strings_continuous=nb_star,
+                  battery_neighbours=b_neighbours, best_battery_strings=best_b)  # fmt: skip

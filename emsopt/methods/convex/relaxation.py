@@ -43,7 +43,7 @@ class Relaxation:
                  block: bool = False, prices: tuple[float, float] = (0.0, 0.0),
                  z_prices: tuple[float, float] = (0.0, 0.0),
                  z_start_max_J: float = np.inf, sc_scale=None,
-                 sc_scale_min: float | None = None):  # fmt: skip
+                 sc_scale_min: float | None = None, battery_scale=None):  # fmt: skip
         """``block`` makes it one block of the decomposed bound (blocks.py, formulations/convex.md
         section 3b): stages ``start .. start + n - 1``; where start > 0 the SC energy at the
         block's start is free in the SC window and the chemical energy drawn before it free up
@@ -58,7 +58,15 @@ class Relaxation:
         its current limit (the converter's, fixed) enters as P_int^2 <= k_i E / scale, relaxed
         for a variable scale to P_int^2 <= k_i E / scale_min and P_int^2 <= k_i E_up,1 (E /
         scale is at most the window's top of one unit). The joint envelope in the internal
-        power (2b'), whose SC loss depends on the bank, is left out."""
+        power (2b'), whose SC loss depends on the bank, is left out.
+
+        ``battery_scale`` (sizing.py, formulations/sizing.md section 5): the battery's strings
+        in parallel as a multiple of the problem's own (a number or a cvxpy variable): its
+        capacity, current limits and energies scale with it, its resistance falls with it, its
+        voltages stay. The battery's cone and its energy majorant are their perspectives (the
+        loss P_chem^2 <= scale (Voc^2 / R) (P_chem - P_B), the majorant's lines a z + b scale),
+        linear in the scale; the current limits and the wear's lines too. Not with ``joint``
+        (the joint envelope and the SoC band are the battery's at one size) or ``parametric``."""
         import cvxpy as cp
 
         self.problem = problem
@@ -95,6 +103,9 @@ class Relaxation:
             self.h = st.dt[sl] * P0 / E0
             self.e_init = problem.e_sc_initial / E0
             self.e_term = terminal_energy(problem) / E0
+        if battery_scale is not None and (joint or parametric):
+            raise ValueError("Relaxation: battery_scale is not for joint or parametric programs")
+        b_scale = 1.0 if battery_scale is None else battery_scale
         scale = 1.0 if sc_scale is None else sc_scale
         fixed_scale = isinstance(scale, (int, float, np.floating))
         if sc_scale is not None:
@@ -161,14 +172,14 @@ class Relaxation:
             voc_k = np.array([battery_kappa(bat, a, b)[1]
                               for a, b in zip(s_lo[sl], s_hi[sl])])  # fmt: skip
         cons += [
-            self.q >= -voc_k * bat.max_charge_current_a / P0,
-            self.q <= voc_k * bat.max_discharge_current_a / P0,
+            self.q >= -voc_k * bat.max_charge_current_a / P0 * b_scale,
+            self.q <= voc_k * bat.max_discharge_current_a / P0 * b_scale,
         ]
         self.energy_aware = False
         lines = None if parametric else battery_energy_majorant(bat, problem.soc_batt_initial)
         if lines is None:
             # battery: P_B <= P_chem - kappa P_chem^2, i.e. P_chem^2 <= w * 1
-            cons.append(cp.SOC(w + 1.0, cp.vstack([2.0 * self.q, w - 1.0]), axis=0))
+            cons.append(cp.SOC(w + b_scale, cp.vstack([2.0 * self.q, w - b_scale]), axis=0))
         else:  # (implies the window-wide kappa: M(z) <= 1 / kappa)
             # the battery's loss through the chemical energy drawn so far (see
             # battery_energy_majorant): P_chem^2 <= (P_chem - P_B) t, t <= lines(z) / P0
@@ -181,11 +192,11 @@ class Relaxation:
             cons += [
                 self.z[0] == 0.0 if first else self.z[0] <= z_start_max_J / E0,
                 self.z_chain,
-                self.z >= z_min / E0,
+                self.z >= z_min / E0 * b_scale,
                 cp.SOC(y + t, cp.vstack([2.0 * self.q, y - t]), axis=0),
             ]
             for a_m, b_m in zip(a_z, b_z):
-                cons.append(t <= (a_m * E0 * self.z[:-1] + b_m) / (P0 * t0))
+                cons.append(t <= (a_m * E0 * self.z[:-1] + b_m * b_scale) / (P0 * t0))
             self.energy_aware = True
         for kind, a_m, c_m in pieces:  # P_cv <= each piece of g_hat (scaled by P0)
             if kind == "line":
@@ -228,7 +239,7 @@ class Relaxation:
             cons.append(self.q[rows] >= cp.multiply(a_j, self.p_int[rows]) + b_j / P0)
         if c_i > 0:  # c_I I^2 = c_I (P_chem / Voc)^2 >= c_I (P_chem / Voc_max,k)^2
             obj = obj + cp.sum(cp.multiply(c_i * P0 / voc_k**2 * self.h, cp.square(self.q)))
-        self.wear = wear_power(problem, self.q, voc_k, cons)
+        self.wear = wear_power(problem, self.q, voc_k, cons, b_scale)
         if self.wear is not None:
             obj = obj + self.h @ self.wear
         # a block of the decomposed bound: its ends (see the docstring)
@@ -326,14 +337,17 @@ class Relaxation:
         }
 
 
-def wear_power(problem, p_chem, voc, cons):
+def wear_power(problem, p_chem, voc, cons, scale=1.0):
     """The battery's weighted wear rate as a convex program's variable (in P0), or None where
     the problem's wear weight is 0: w sigma(c) |I_B| Q_eol / (3600 Q N_nom) with c = |I_B| / Q,
     through lines under the convex envelope of c sigma(c) (ageing.wear_rate_minorant, slopes
     >= 0) at |I_B| >= |P_chem| / Voc (formulations/ageing.md section 4). ``p_chem``: the
     chemical power variable (scaled by P0); ``voc``: the largest open-circuit voltage [V] per
     stage (or one for all), which makes the minorant a bound; the constraints are appended to
-    ``cons``. Constants only: the program stays DPP (mpc)."""
+    ``cons``. Constants only: the program stays DPP (mpc). ``scale``: the battery's strings as a
+    multiple of the problem's (a number or a cvxpy variable; the wear weight, a price per % of
+    the pack, scales with them too): w s sigma(c) c with c = |I_B| / (s Q) is the perspective,
+    whose lines are w (a |I_B| / Q + b s)."""
     import cvxpy as cp
 
     from ...ageing import wear_rate_minorant
@@ -350,7 +364,7 @@ def wear_power(problem, p_chem, voc, cons):
     c_of_q = P0 / (np.asarray(voc, dtype=float) * bat.capacity_ah)  # C-rate per |P_chem| / P0
     abs_q = cp.abs(p_chem)
     for a_m, b_m in zip(alpha, beta):
-        cons.append(wear >= cp.multiply(coef * a_m * c_of_q, abs_q) + coef * b_m)
+        cons.append(wear >= cp.multiply(coef * a_m * c_of_q, abs_q) + coef * b_m * scale)
     return wear
 
 
