@@ -325,7 +325,8 @@ def cmd_size(args):
     for flag in ("csv", "plot"):
         _check_output(getattr(args, flag), f"--{flag}")
     scenario = load_scenario(args.scenario, _pairs(args.set, "--set"))
-    opts = {"strings": rng, "dp": args.dp, "curve": not args.no_curve}
+    opts = {"strings": rng, "dp": args.dp, "curve": not args.no_curve,
+            "battery_wear": args.battery_wear}  # fmt: skip
     if args.battery_strings is not None:
         opts["battery_strings"] = strings("--battery-strings", args.battery_strings)
     for key in ("trips", "life_km", "energy_price_eur_per_kwh", "cell_price_eur",
@@ -573,6 +574,9 @@ def build_parser() -> argparse.ArgumentParser:
     pz.add_argument("--battery-price", dest="battery_price_eur_per_kwh", type=float,
                     help="price of the battery [EUR/kWh of nominal energy] (default 150), with "
                     "--battery-strings")  # fmt: skip
+    pz.add_argument("--battery-wear", dest="battery_wear", action="store_true",
+                    help="price the battery's wear at the sizing's prices (the pack's price per "
+                    "kWh against the energy's; default: the scenario's wear weight)")  # fmt: skip
     pz.add_argument("--trips", type=float, help="trips of the route over the vehicle's life "
                     "(default: --life-km over the route's length)")  # fmt: skip
     pz.add_argument("--life-km", dest="life_km", type=float,

@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 # the energy's and the battery's prices: the ageing model's
-from .ageing import ENERGY_PRICE_EUR_PER_KWH, PACK_PRICE_EUR_PER_KWH
+from .ageing import ENERGY_PRICE_EUR_PER_KWH, PACK_PRICE_EUR_PER_KWH, economic_wear_weight
 from .errors import EmsoptError, InfeasibleProblemError, InvalidParameterError
 
 #: Price of one SC cell [EUR]: assumption, a 3000 F 2.7 V cell bought in volume (distributors'
@@ -160,26 +160,28 @@ def _neighbours(x, lo, hi):
     return tuple(sorted({max(min(a, hi), lo), max(min(b, hi), lo)}))
 
 
-def _problem_at(scenario, strings, battery_strings=None, wear_per_string=0.0):
+def _problem_at(scenario, strings, battery_strings=None, wear=None):
     """The scenario's problem with ``strings`` SC strings in parallel and, where given,
-    ``battery_strings`` battery strings, each string keeping its cells' current limits and the
-    wear weight (a price per % of the pack) ``wear_per_string`` [J per %] a string."""
+    ``battery_strings`` battery strings, each string keeping its cells' current limits.
+    ``wear``: None (the scenario's wear weight) or (w, own): the wear weight, a price per % of
+    the pack, w [J per %] a string times the battery's strings (``own`` where not given)."""
     over = {"sc_cells_parallel": int(strings)}
     if battery_strings is not None:
         over.update(battery_cells_parallel=int(battery_strings), battery_limits_per_string=True)
-        if wear_per_string > 0:
-            over["problem.wear_weight_j_per_pct"] = wear_per_string * int(battery_strings)
+    if wear is not None:
+        w, own = wear
+        over["problem.wear_weight_j_per_pct"] = w * int(battery_strings or own)
     return scenario.with_overrides(over).problem()
 
 
-def _dp_cost(scenario, strings, battery_strings, wear_per_string, dp_options):
+def _dp_cost(scenario, strings, battery_strings, wear, dp_options):
     """((strings, battery strings), objective [J] or None, status, Result or None) of dp at
     that size."""
     from .solve import solve
 
     key = (strings, battery_strings)
     try:
-        r = solve(_problem_at(scenario, strings, battery_strings, wear_per_string), "dp",
+        r = solve(_problem_at(scenario, strings, battery_strings, wear), "dp",
                   **dp_options)  # fmt: skip
     except InfeasibleProblemError as exc:
         return key, None, f"infeasible: {' '.join(str(exc).split())[:200]}", None
@@ -190,8 +192,8 @@ def _dp_cost(scenario, strings, battery_strings, wear_per_string, dp_options):
 
 def size(scenario, *, strings=(1, 8), battery_strings=None, trips=None, life_km=LIFE_KM,
          energy_price_eur_per_kwh=ENERGY_PRICE_EUR_PER_KWH, cell_price_eur=CELL_PRICE_EUR,
-         battery_price_eur_per_kwh=PACK_PRICE_EUR_PER_KWH, dp="neighbours", dp_options=None,
-         curve=True, client=None) -> Sizing:  # fmt: skip
+         battery_price_eur_per_kwh=PACK_PRICE_EUR_PER_KWH, battery_wear=False,
+         dp="neighbours", dp_options=None, curve=True, client=None) -> Sizing:  # fmt: skip
     """Size the SC bank's strings in parallel (and the battery's) with the energy management
     (module doc).
 
@@ -218,7 +220,13 @@ def size(scenario, *, strings=(1, 8), battery_strings=None, trips=None, life_km=
         Price of one SC cell [EUR] (>= 0).
     battery_price_eur_per_kwh : float, default PACK_PRICE_EUR_PER_KWH
         Price of the battery [EUR per kWh of nominal energy] (>= 0), where its strings are
-        sized: a string costs this times its nominal energy.
+        sized: a string costs this times its nominal energy; with ``battery_wear``, the
+        price of the capacity the wear costs.
+    battery_wear : bool, default False
+        Price the battery's wear in the objective at the sizing's own prices: the wear weight
+        ``ageing.economic_wear_weight`` of the pack at ``battery_price_eur_per_kwh`` and
+        ``energy_price_eur_per_kwh`` (formulations/ageing.md), for every size; default: the
+        scenario's wear weight (0 unless it sets one).
     dp : str, default "neighbours"
         Where dp runs: "neighbours" (the continuous optimum's integer neighbours), "range"
         (every integer size of the range, the neighbours among them) or "none".
@@ -260,14 +268,19 @@ def size(scenario, *, strings=(1, 8), battery_strings=None, trips=None, life_km=
     price = _positive("energy_price_eur_per_kwh", energy_price_eur_per_kwh)
     cell = _positive("cell_price_eur", cell_price_eur, strict=False)
     b_price = _positive("battery_price_eur_per_kwh", battery_price_eur_per_kwh, strict=False)
-    wear_per_string = 0.0
-    if sized_b:  # the scenario's wear weight is a price per % of its own pack
-        w = float(scen.data.get("problem", {}).get("wear_weight_j_per_pct", 0.0))
-        own = scen.parameter_set()["battery.Cells in parallel [-]"]
-        wear_per_string = w / own
+    wear = None  # the scenario's wear weight where neither is asked
+    if sized_b or battery_wear:
+        params = scen.parameter_set()
+        own = params["battery.Cells in parallel [-]"]
+        if battery_wear:  # at the sizing's own prices, per string
+            one = dataclasses.replace(params.to_powertrain().battery, cells_parallel=1)
+            w = economic_wear_weight(one, b_price, price) if b_price > 0 else 0.0
+        else:  # the scenario's weight is a price per % of its own pack
+            w = float(scen.data.get("problem", {}).get("wear_weight_j_per_pct", 0.0)) / own
+        wear = (w, own)
     what = f"{n_hi} SC strings" + (f" and {b_hi} battery strings" if sized_b else "")
     try:
-        top = _problem_at(scen, n_hi, b_hi, wear_per_string)
+        top = _problem_at(scen, n_hi, b_hi, wear)
     except InfeasibleProblemError as exc:
         raise InfeasibleProblemError(
             f"size: even the largest stores of the range ({what}) cannot serve the route: {exc}"
@@ -321,7 +334,7 @@ def size(scenario, *, strings=(1, 8), battery_strings=None, trips=None, life_km=
         if not curve and nb not in b_sizes:
             continue
         try:
-            top_b = top if nb in (None, b_hi) else _problem_at(scen, n_hi, nb, wear_per_string)
+            top_b = top if nb in (None, b_hi) else _problem_at(scen, n_hi, nb, wear)
         except InfeasibleProblemError:
             top_b = None  # this battery cannot serve the route with any bank of the range
         for n in range(n_lo, n_hi + 1):
@@ -353,7 +366,7 @@ def size(scenario, *, strings=(1, 8), battery_strings=None, trips=None, life_km=
         opts = dict(dp_options or {})
         opts.setdefault("progress", False)
         pairs = [(n, nb) for nb in b_sizes for n in dp_sizes]
-        args = [(scen, n, nb, wear_per_string, opts) for n, nb in pairs]
+        args = [(scen, n, nb, wear, opts) for n, nb in pairs]
         if client is None:
             out = [_dp_cost(*a) for a in args]
         else:
@@ -374,7 +387,10 @@ def size(scenario, *, strings=(1, 8), battery_strings=None, trips=None, life_km=
     secs["total"] = time.perf_counter() - t_all
     settings = {"scenario": scen.name, "strings": (n_lo, n_hi), "trips": trips,
                 "energy_price_eur_per_kwh": price, "cell_price_eur": cell,
-                "cells_series": series}  # fmt: skip
+                "cells_series": series,
+                "battery_wear": bool(battery_wear),
+                # the wear weight [J per %] of the largest stores' problem
+                "wear_weight_j_per_pct": top.wear_weight_j_per_pct}  # fmt: skip
     if sized_b:
         settings |= {"battery_strings": (b_lo, b_hi), "battery_price_eur_per_kwh": b_price,
                      "battery_string_eur": string_eur,

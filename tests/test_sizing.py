@@ -102,7 +102,8 @@ def test_emsopt_size_on_the_command_line(tmp_path, capsys):
         err = capsys.readouterr().err
         assert match in err and len(err.strip().splitlines()) == 1
     assert main(["size", "--scenario", "bus-sort2", "--set", "route.laps=1", "--strings", "1:2",
-                 "--battery-strings", "1:2", "--battery-price", "45", "--dp", "none"]) == 0  # fmt: skip
+                 "--battery-strings", "1:2", "--battery-price", "45", "--battery-wear",
+                 "--dp", "none"]) == 0  # fmt: skip
     text = capsys.readouterr().out
     assert "battery strings (neighbours" in text and "77.0 kWh a string" in text
     assert main(["size", "--scenario", "bus-sort2", "--battery-strings", "2", "--dp", "none"]) == 2
@@ -176,3 +177,23 @@ def test_sc_and_battery_sized_together_within_one_string_of_dps_best(both):
     for _, part in t.groupby("strings"):
         assert (np.diff(part.sort_values("battery_strings").bound_J) < 0).all()
     assert z.plan is not None and z.plan.feasible
+
+
+def test_the_battery_wear_priced_at_the_sizings_prices():
+    """battery_wear: the wear weight of every size's problem is the economic weight of its
+    pack at the sizing's battery and energy prices (a per cent of a pack of m strings costs m
+    times a string's), and the wear adds to the certified cost."""
+    from emsopt.ageing import economic_wear_weight
+    from emsopt.sizing import _problem_at
+
+    sc = emsopt.load_scenario("bus-sort2", {"route.laps": 1})
+    opts = {"strings": (1, 2), "battery_strings": (1, 2), "cell_price_eur": 1.5,
+            "battery_price_eur_per_kwh": 45.0, "dp": "none", "curve": False}  # fmt: skip
+    worn = size(sc, battery_wear=True, **opts)
+    plain = size(sc, **opts)
+    top = _problem_at(sc, 2, 2)
+    w = economic_wear_weight(top.battery, 45.0, 0.25)
+    assert worn.settings["wear_weight_j_per_pct"] == pytest.approx(w, rel=1e-12)
+    assert plain.settings["wear_weight_j_per_pct"] == 0.0
+    assert worn.bound_eur > plain.bound_eur * (1 + 1e-4)
+    assert (worn.table.bound_J > plain.table.bound_J).all()
