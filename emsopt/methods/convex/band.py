@@ -10,43 +10,49 @@ from ...physics import source_current, terminal_power
 from .majorants import _upper_hull
 
 
-def battery_kappa(battery, soc_lo: float, soc_hi: float):
+def _band_points(battery, soc_lo, soc_hi):
+    """(r, v) [Ohm, V] at the points lo, the table's breakpoints clipped to [lo, hi], hi of each
+    SoC range (rows; sorted along a row). Consecutive points bound the table's linear pieces on
+    the range; a repeated point makes an empty piece, which never changes a bound below (its
+    value is that of a point some true piece ends at)."""
+    lo = np.atleast_1d(np.asarray(soc_lo, dtype=float))[:, None]
+    hi = np.atleast_1d(np.asarray(soc_hi, dtype=float))[:, None]
+    pts = np.concatenate((lo, np.clip(battery.soc_breakpoints[None, :], lo, hi), hi), axis=1)
+    return battery.resistance(pts), battery.ocv(pts)
+
+
+def battery_kappa(battery, soc_lo, soc_hi):
     """(kappa, Voc_max): the least R / Voc^2 [1/W] and the largest Voc [V] over SoC in
     [soc_lo, soc_hi]. R and Voc are linear between the table's breakpoints, so on each piece
-    R >= its smaller end and Voc <= its larger end: kappa is bounded below piece by piece."""
-    bp = battery.soc_breakpoints
-    pts = np.unique(np.clip(np.concatenate(([soc_lo, soc_hi], bp)), soc_lo, soc_hi))
-    r = battery.resistance(pts)
-    v = battery.ocv(pts)
-    kappa = np.inf
-    for m in range(pts.size - 1):
-        kappa = min(kappa, min(r[m], r[m + 1]) / max(v[m], v[m + 1]) ** 2)
-    if pts.size == 1:
-        kappa = float(r[0] / v[0] ** 2)
-    return float(kappa), float(v.max())
+    R >= its smaller end and Voc <= its larger end: kappa is bounded below piece by piece.
+    ``soc_lo``, ``soc_hi``: numbers (two floats returned) or arrays (two arrays, one value per
+    range)."""
+    r, v = _band_points(battery, soc_lo, soc_hi)
+    kappa = np.min(np.minimum(r[:, :-1], r[:, 1:]) / np.maximum(v[:, :-1], v[:, 1:]) ** 2, axis=1)
+    voc = v.max(axis=1)
+    if np.ndim(soc_lo) == 0 and np.ndim(soc_hi) == 0:
+        return float(kappa[0]), float(voc[0])
+    return kappa, voc
 
 
-def battery_power_max(battery, soc_lo: float, soc_hi: float) -> float:
+def battery_power_max(battery, soc_lo, soc_hi):
     """An upper bound [W] on the terminal power the battery can deliver at any SoC in
     [soc_lo, soc_hi], per table piece (R, Voc linear in SoC): where the current limit binds on
     the whole piece (I_max <= Voc / (2 R) at both ends: Voc / R is linear-fractional, so
     monotone on the piece) the power Voc I_max - R I_max^2 is linear in SoC and its larger end
     value is exact; elsewhere the root's Voc^2 / (4 R) by the corner bound
-    Voc_max^2 / (4 R_min)."""
-    bp = battery.soc_breakpoints
-    pts = np.unique(np.clip(np.concatenate(([soc_lo, soc_hi], bp)), soc_lo, soc_hi))
-    r, v = battery.resistance(pts), battery.ocv(pts)
+    Voc_max^2 / (4 R_min). Numbers (a float returned) or arrays (an array)."""
+    r, v = _band_points(battery, soc_lo, soc_hi)
     i_max = battery.max_discharge_current_a
-    if pts.size == 1:
-        r, v = np.repeat(r, 2), np.repeat(v, 2)
-    best = -np.inf
-    for m in range(max(pts.size - 1, 1)):
-        ends = terminal_power(i_max, v[m : m + 2], r[m : m + 2])
-        if i_max <= min(v[m] / (2.0 * r[m]), v[m + 1] / (2.0 * r[m + 1])):
-            best = max(best, float(ends.max()))
-        else:
-            best = max(best, max(v[m], v[m + 1]) ** 2 / (4.0 * min(r[m], r[m + 1])))
-    return float(best)
+    ends = terminal_power(i_max, v, r)
+    r0, r1, v0, v1 = r[:, :-1], r[:, 1:], v[:, :-1], v[:, 1:]
+    binds = i_max <= np.minimum(v0 / (2.0 * r0), v1 / (2.0 * r1))
+    piece = np.where(binds, np.maximum(ends[:, :-1], ends[:, 1:]),
+                     np.maximum(v0, v1) ** 2 / (4.0 * np.minimum(r0, r1)))  # fmt: skip
+    best = piece.max(axis=1)
+    if np.ndim(soc_lo) == 0 and np.ndim(soc_hi) == 0:
+        return float(best[0])
+    return best
 
 
 def _soc_grid_energy(battery, soc0: float, points: int):

@@ -76,12 +76,18 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
         return start + 1
     # how far F can lie below its chord on each sample interval
     need = np.zeros(n - 1)
+    n_le = 0  # how many samples x are <= xs[v] (searchsorted right), and < xs[v + 1] (left):
+    n_lt = 0  # both only grow with v, as xs rises
     for v in range(n - 1):
+        while n_le < m and x[n_le] <= xs[v]:
+            n_le += 1
+        while n_lt < m and x[n_lt] < xs[v + 1]:
+            n_lt += 1
         if ps[v] <= floor:  # on the floor for the whole interval: F is constant there
             continue
         # every sample interval the pair spans (one, unless rounding dropped a sample)
-        j0 = min(max(np.searchsorted(x, xs[v], side="right") - 1, 0), m - 2)
-        j1 = min(max(np.searchsorted(x, xs[v + 1], side="left") - 1, j0), m - 2)
+        j0 = min(max(n_le - 1, 0), m - 2)
+        j1 = min(max(n_lt - 1, j0), m - 2)
         down = 0.0
         slope = 0.0
         for jj in range(j0, j1 + 1):
@@ -140,16 +146,60 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
     # with x: P_B falls), so F - L >= F(x_v+1) - max(L(x_v), L(x_v+1)). L is lowered by the
     # smaller of the two shortfalls (each argument alone is valid), finite even where the
     # curvature is not (the battery's root at the interval's end)
+    #
+    # Only intervals near the line's own hull segment can lower it: the hull less L is convex
+    # and 0 on that segment, so it grows away from it, and every sample lies on or above the
+    # hull; once it reaches the largest finite need at a hull vertex, no interval beyond
+    # that vertex has need_v - gap_v > 0. The scan stops there (the same maximum as over every
+    # interval, bit for bit); the intervals of infinite need are visited on their own.
+    need_max = 0.0
+    n_inf = 0
+    for v in range(n - 1):
+        if need[v] == np.inf:
+            n_inf += 1
+        elif need[v] > need_max:
+            need_max = need[v]
+    infinite = np.empty(n_inf, dtype=np.int64)
+    c = 0
+    for v in range(n - 1):
+        if need[v] == np.inf:
+            infinite[c] = v
+            c += 1
+    vertex = np.zeros(n, dtype=np.bool_)
+    for t in range(h):
+        vertex[hull[t]] = True
+    seg = 0  # the hull segment of line q (lines are hull segments, in order)
     for q in range(start, k):
         a, b0 = out_a[q], out_b[q]
+        # the hull segment this line runs along: the first from seg on with slope a
+        while seg < h - 2:
+            v0, v1 = hull[seg], hull[seg + 1]
+            if (fs[v1] - fs[v0]) / (xs[v1] - xs[v0]) == a and fs[v0] - a * xs[v0] == b0:
+                break
+            seg += 1
+        left, right = hull[seg], hull[seg + 1]
         margin = 0.0
-        for v in range(n - 1):
-            if need[v] > 0.0:
-                gap = min(fs[v] - (a * xs[v] + b0), fs[v + 1] - (a * xs[v + 1] + b0))
-                flat = max(a * xs[v], a * xs[v + 1]) + b0 - fs[v + 1]
-                short = min(need[v] - gap, flat)
-                if short > margin:
-                    margin = short
+        for side in range(2):
+            v = left - 1 if side == 0 else left
+            while 0 <= v < n - 1:
+                # stop at a hull vertex beyond the segment where hull - L >= need_max
+                edge = v + 1 if side == 0 else v
+                if vertex[edge] and (edge < left or edge > right) and (
+                        fs[edge] - (a * xs[edge] + b0) >= need_max):  # fmt: skip
+                    break
+                if need[v] > 0.0:
+                    gap = min(fs[v] - (a * xs[v] + b0), fs[v + 1] - (a * xs[v + 1] + b0))
+                    flat = max(a * xs[v], a * xs[v + 1]) + b0 - fs[v + 1]
+                    short = min(need[v] - gap, flat)
+                    if short > margin:
+                        margin = short
+                v = v - 1 if side == 0 else v + 1
+        for v in infinite:
+            gap = min(fs[v] - (a * xs[v] + b0), fs[v + 1] - (a * xs[v + 1] + b0))
+            flat = max(a * xs[v], a * xs[v + 1]) + b0 - fs[v + 1]
+            short = min(need[v] - gap, flat)
+            if short > margin:
+                margin = short
         out_b[q] = b0 - margin - ENVELOPE_OFFSET_W
     return k
 
@@ -188,7 +238,7 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
     hi = converter_sc_power(rated, p_bp, eta)
     s_lo, s_hi = soc_band(problem, upper_bound_J)  # cached per problem and upper bound
     s_lo, s_hi = s_lo[k0:k1], s_hi[k0:k1]
-    kappas = np.array([battery_kappa(bat, a, b)[0] for a, b in zip(s_lo, s_hi)])
+    kappas = battery_kappa(bat, s_lo, s_hi)[0]
     socs = np.unique(np.concatenate((np.linspace(bat.soc_min, bat.soc_max, 201),
                                      bat.soc_breakpoints)))  # fmt: skip
     socs = socs[(socs >= bat.soc_min) & (socs <= bat.soc_max)]
@@ -196,7 +246,7 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
     floor = float(np.min(-bat.max_charge_current_a * bat.ocv(socs)
                          - bat.resistance(socs) * bat.max_charge_current_a**2))  # fmt: skip
     # and the most it can deliver on the stage's band (current limit or the root's end)
-    pb_max = np.array([battery_power_max(bat, a, b) for a, b in zip(s_lo, s_hi)])
+    pb_max = battery_power_max(bat, s_lo, s_hi)
     knots = np.concatenate((p_bp / eta, -p_bp * eta, [0.0]))
     if coordinate == "internal":
         sc = problem.supercapacitor

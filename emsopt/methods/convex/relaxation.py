@@ -169,8 +169,7 @@ class Relaxation:
         voc_k = np.full(n, self.voc_max)
         if self.joint:
             s_lo, s_hi = soc_band(problem, upper_bound_J)  # cached per problem and upper bound
-            voc_k = np.array([battery_kappa(bat, a, b)[1]
-                              for a, b in zip(s_lo[sl], s_hi[sl])])  # fmt: skip
+            voc_k = battery_kappa(bat, s_lo[sl], s_hi[sl])[1]
         cons += [
             self.q >= -voc_k * bat.max_charge_current_a / P0 * b_scale,
             self.q <= voc_k * bat.max_discharge_current_a / P0 * b_scale,
