@@ -17,6 +17,13 @@ import emsopt
 from emsopt.cluster import dask_client
 
 
+def _below(t):
+    """Whether the curve lies below dp at every size, and by how much dp lies above it."""
+    below = bool((t.bound_total_eur <= t.dp_total_eur).all())
+    over = ((t.dp_total_eur - t.bound_total_eur) / t.dp_total_eur * 100).max()
+    return f"the curve below dp at every size: {below}; dp above the curve by {over:.3f} % at most"
+
+
 def main():
     print(f"machine: {platform.node()} {platform.machine()}, Python {platform.python_version()}")
     with dask_client(None, 2) as client:
@@ -30,14 +37,10 @@ def main():
                   f"{z.strings_continuous:.3f} strings, dp's best {z.best_strings}")  # fmt: skip
             t0 = time.perf_counter()
             full = emsopt.size(name, cell_price_eur=1.5, dp="range", client=client)
-            t = full.table
-            below = bool((t.bound_total_eur <= t.dp_total_eur).all())
             print(f"   the check over 1..8 strings ({time.perf_counter() - t0:.1f} s): dp's best "
                   f"{full.best_strings}, |optimum - best| = "
-                  f"{abs(full.strings_continuous - full.best_strings):.2f} strings, the curve "
-                  f"below dp at every size: {below}; dp above the curve by "
-                  f"{((t.dp_total_eur - t.bound_total_eur) / t.dp_total_eur * 100).max():.3f} % "
-                  "at most")  # fmt: skip
+                  f"{abs(full.strings_continuous - full.best_strings):.2f} strings, "
+                  f"{_below(full.table)}")  # fmt: skip
         for name in ("bus-sort2", "bus-vecto-urban"):
             opts = {"strings": (1, 4), "battery_strings": (1, 3), "cell_price_eur": 1.5,
                     "battery_price_eur_per_kwh": 45.0, "client": client}  # fmt: skip
@@ -52,13 +55,9 @@ def main():
                   f"({z.best_strings}, {z.best_battery_strings})")  # fmt: skip
             t0 = time.perf_counter()
             full = emsopt.size(name, dp="range", **opts)
-            t = full.table
-            below = bool((t.bound_total_eur <= t.dp_total_eur).all())
             print(f"   the check over 1..4 x 1..3 ({time.perf_counter() - t0:.1f} s): dp's best "
-                  f"({full.best_strings}, {full.best_battery_strings}), the curve below dp at "
-                  f"every pair: {below}; dp above the curve by "
-                  f"{((t.dp_total_eur - t.bound_total_eur) / t.dp_total_eur * 100).max():.3f} % "
-                  "at most")  # fmt: skip
+                  f"({full.best_strings}, {full.best_battery_strings}), "
+                  f"{_below(full.table)}")  # fmt: skip
 
 
 if __name__ == "__main__":
