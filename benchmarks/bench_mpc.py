@@ -4,7 +4,8 @@ p = 100 with cvxpy's own overhead apart from the solver's (targets: median below
 cone program with Clarabel, below 2 ms for the QP with OSQP), and what prediction error costs.
 Issue 17 item 2: at p = 100 each variant also runs with engine="cvxpy" (every step through
 cvxpy, the reference) in the same run: the step's ratio, and the closed-loop objectives'
-relative difference (target 1e-6; step targets 0.5 ms for the QP, 2 ms for the cone).
+relative difference (target 1e-6; step targets 0.5 ms for the QP, 2 ms for the cone), and
+the cone's first try (no iterative refinement) against Clarabel's defaults at every step.
 """
 
 from __future__ import annotations
@@ -46,9 +47,27 @@ def main():
     for variant in ("cone", "qp"):
         ref = run(prob, lb, horizon=100, variant=variant, engine="cvxpy")
         new = run(prob, lb, horizon=100, variant=variant)
+        if variant == "cone":
+            new_cone = new
         print(f"   -> {variant}: the direct engine's step is {ref.info['step_median_s'] / new.info['step_median_s']:.2f}"
               f" times faster than cvxpy's; objectives differ by "
               f"{abs(new.objective_J / ref.objective_J - 1):.1e} relative")  # fmt: skip
+    # the cone's first try without iterative refinement against Clarabel's defaults, the
+    # reference closed loop before 2026-12-22 (both direct)
+    from emsopt.methods import mpc as mpc_module
+
+    first = dict(mpc_module.SETTINGS["CLARABEL"])
+    mpc_module.SETTINGS["CLARABEL"] = {}
+    try:
+        print("   Clarabel's defaults at every step (the reference before 2026-12-22):")
+        ref = run(prob, lb, horizon=100, variant="cone")
+    finally:
+        mpc_module.SETTINGS["CLARABEL"] = first
+    print(f"   -> cone: the first try {first} makes the step "
+          f"{ref.info['step_median_s'] / new_cone.info['step_median_s']:.2f} times faster; "
+          f"objectives differ by {abs(new_cone.objective_J / ref.objective_J - 1):.1e} "
+          f"relative; {new_cone.info['retried_solves']} of {new_cone.info['solves']} solves "
+          "retried with the defaults")  # fmt: skip
     run(prob, lb, horizon=300, variant="cone")
     for prediction, err in (("noise", 0.1), ("noise", 0.3), ("scale", 0.1), ("scale", -0.1)):
         run(prob, lb, horizon=100, variant="cone", prediction=prediction, prediction_error=err)

@@ -116,3 +116,20 @@ def test_the_map_is_stored_sparse():
     fast = CompiledProgram(prog.cp_problem, "CLARABEL")
     assert fast.T.nnz < 0.01 * fast.T.shape[0] * fast.T.shape[1]
     assert fast.solve() == "optimal"
+
+
+def test_a_first_solve_short_of_optimal_is_solved_again_with_the_retry_settings():
+    """mpc's Clarabel runs without iterative refinement and solves again with the defaults
+    where that ends short of "optimal": here a first try stopped after 2 iterations must be
+    retried (counted) and give cvxpy's solution at its defaults."""
+    rng = np.random.default_rng(5)
+    prob, params, var = _socp()
+    _draw(params, rng)
+    fast = CompiledProgram(prob, "CLARABEL", {"max_iter": 2}, reuse=True, retry={})
+    for i in range(3):
+        _draw(params, rng)
+        assert fast.solve() == "optimal" and fast.retries == i + 1
+        prob.solve(solver="CLARABEL")
+        assert fast.objective == pytest.approx(prob.value, rel=1e-6, abs=1e-6)
+    plain = CompiledProgram(prob, "CLARABEL", {"max_iter": 2}, reuse=True)
+    assert plain.solve() != "optimal" and plain.retries == 0  # without it: short, and so said

@@ -46,6 +46,23 @@ def test_the_direct_engine_decides_as_cvxpy_does(variant):
     assert np.max(np.abs(a.e_sc - b.e_sc)) <= 1e-4 * scale
 
 
+def test_the_cone_steps_retry_where_the_first_settings_fall_short(monkeypatch):
+    """The cone variant's first try (no iterative refinement) is retried with Clarabel's
+    defaults where it is not "optimal", by both engines: with a first try that cannot finish
+    (2 iterations) every step is retried and the closed loop is the defaults' own."""
+    from emsopt.methods import mpc as mpc_module
+
+    lap = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    monkeypatch.setitem(mpc_module.SETTINGS, "CLARABEL", {})
+    ref = emsopt.solve(lap, "mpc", horizon=20, variant="cone")
+    assert ref.info["retried_solves"] == 0
+    monkeypatch.setitem(mpc_module.SETTINGS, "CLARABEL", {"max_iter": 2})
+    for engine in ("direct", "cvxpy"):
+        r = emsopt.solve(lap, "mpc", horizon=20, variant="cone", engine=engine)
+        assert r.info["retried_solves"] == r.info["solves"] > 0
+        assert r.objective_J == pytest.approx(ref.objective_J, rel=1e-7)
+
+
 def test_a_longer_horizon_does_not_cost_more_and_prediction_error_does(lap):
     short = emsopt.solve(lap, "mpc", horizon=5)
     long = emsopt.solve(lap, "mpc", horizon=40)

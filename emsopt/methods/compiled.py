@@ -36,16 +36,21 @@ class CompiledProgram:
     ``settings``: the solver's options (OSQP: as passed to ``cvxpy``'s ``solve``, of which
     ``warm_start`` is handled here). ``reuse``: for Clarabel, update one solver in place
     (its symbolic factorisation and equilibration kept from the first data) instead of a
-    fresh one per solve. After ``solve()``: ``solver_s`` the wall time of the solver's solve
-    call, ``update_s`` that of the data's product and the solver's update before it [s]."""
+    fresh one per solve. ``retry``: Clarabel's settings for a second solve where the first
+    ends short of "optimal" (a second solver, built on first need and updated the same way;
+    ``retries`` counts them). After ``solve()``: ``solver_s`` the wall time of the solver's
+    solve calls, ``update_s`` that of the data's product and the solver's update before it [s]."""
 
     def __init__(self, cp_problem, solver: str, settings: dict | None = None,
-                 reuse: bool = False):  # fmt: skip
+                 reuse: bool = False, retry: dict | None = None):  # fmt: skip
         import cvxpy.settings as s
 
         self.problem, self.solver_name = cp_problem, solver
         self.settings = dict(settings or {})
         self.reuse = reuse
+        self.retry = None if retry is None else dict(retry)
+        self.retries = 0
+        self.solver_retry = None
         if not cp_problem.is_dpp():
             # cvxpy would fold the Parameters' values into the data once: frozen, not updated
             raise NotCompilable("the program is not DPP (its data are not affine in its "
@@ -262,22 +267,33 @@ class CompiledProgram:
 
         P = sp.csc_matrix((px, *self.p_pattern[:2]), shape=self.p_pattern[2])
         A = sp.csc_matrix((a, *self.a_pattern[:2]), shape=self.a_pattern[2])
-        if self.solver is None or not (self.reuse and self.solver.is_data_update_allowed()):
-            settings = clarabel.DefaultSettings()
-            settings.verbose = False
-            for key, val in self.settings.items():
-                setattr(settings, key, val)
-            if self.cones is None:
-                self.cones = dims_to_solver_cones(self.dims)
-            self.solver = clarabel.DefaultSolver(P, q, A, b, self.cones, settings)
-        else:
-            self.solver.update(P=P, q=q, A=A, b=b)
+        if self.cones is None:
+            self.cones = dims_to_solver_cones(self.dims)
+
+        def ready(solver, options):
+            """The solver with this data: updated in place where allowed, else a new one."""
+            if solver is None or not (self.reuse and solver.is_data_update_allowed()):
+                settings = clarabel.DefaultSettings()
+                settings.verbose = False
+                for key, val in options.items():
+                    setattr(settings, key, val)
+                return clarabel.DefaultSolver(P, q, A, b, self.cones, settings)
+            solver.update(P=P, q=q, A=A, b=b)
+            return solver
+
+        self.solver = ready(self.solver, self.settings)
         t1 = time.perf_counter()
         self.update_s = t1 - t0
         sol = self.solver.solve()
+        status = CLARABEL.STATUS_MAP.get(str(sol.status), "solver_error")
+        if self.retry is not None and status != "optimal":
+            self.solver_retry = ready(self.solver_retry, self.retry)
+            sol = self.solver_retry.solve()
+            status = CLARABEL.STATUS_MAP.get(str(sol.status), "solver_error")
+            self.retries += 1
         self.solver_s = time.perf_counter() - t1
         self.last = sol
-        self.status = CLARABEL.STATUS_MAP.get(str(sol.status), "solver_error")
+        self.status = status
         self.last_status = sol.status
         self.x = np.asarray(sol.x) if sol.x is not None else None
         return self.status

@@ -48,8 +48,13 @@ VARIANTS = {"cone": "CLARABEL", "qp": "OSQP"}
 SETTINGS = {
     "OSQP": {"warm_start": True, "eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 20000,
              "polishing": False},
-    "CLARABEL": {},
+    # without iterative refinement (about a third less solver time a step), solved again with
+    # the defaults (RETRY) where that ends short of "optimal": Clarabel's termination tests
+    # the iterates themselves, so "optimal" means the same tolerances either way (the closed
+    # loop moves by 1e-8 relative on bus-vecto-urban: BENCHMARKS.md, MPC, 2026-12-22)
+    "CLARABEL": {"iterative_refinement_enable": False},
 }  # fmt: skip
+RETRY = {"OSQP": None, "CLARABEL": {}}
 ENGINES = ("direct", "cvxpy")
 PAD_DT_S = 1e-6  # duration of the stages that pad a horizon beyond the route's end [s]
 PREDICTIONS = ("exact", "noise", "scale")
@@ -183,13 +188,15 @@ class MPCPolicy(Policy):
             self.prog.set_data(*self._data(0, problem.e_sc_initial, problem.soc_batt_initial))
             try:
                 self.compiled = CompiledProgram(self.prog.cp_problem, self.solver,
-                                                SETTINGS[self.solver], reuse=True)  # fmt: skip
+                                                SETTINGS[self.solver], reuse=True,
+                                                retry=RETRY[self.solver])  # fmt: skip
             except NotCompilable as exc:
                 warnings.warn(f"mpc: engine='direct' is not available here ({exc}); every "
                               "step goes through cvxpy", RuntimeWarning, stacklevel=2)  # fmt: skip
         self.build_s = time.perf_counter() - t0
         self.step_s, self.solver_s, self.overhead_s, self.relaxed = [], [], [], 0
         self.inaccurate = []  # stages whose program the solver solved to reduced accuracy
+        self.retries = 0  # solves again with RETRY's settings (engine cvxpy; direct: its own)
         self.plant = problem.plant
         self.info = {"horizon": p, "program_stages": self.m, "variant": self.variant,
                      "solver": self.solver, "prediction": self.prediction,
@@ -225,7 +232,18 @@ class MPCPolicy(Policy):
             # in the result's info and one warning at the route's end (decide)
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-                self.prog.cp_problem.solve(solver=self.solver, **SETTINGS[self.solver])
+                retry = RETRY[self.solver]
+                failed = False
+                try:
+                    self.prog.cp_problem.solve(solver=self.solver, **SETTINGS[self.solver])
+                except cp.error.SolverError:
+                    if retry is None:
+                        raise
+                    failed = True  # the retry decides
+                if retry is not None and (failed or self.prog.cp_problem.status != "optimal"):
+                    self.retries += 1
+                    # a new solver: cvxpy's cached one would keep the first try's settings
+                    self.prog.cp_problem.solve(solver=self.solver, warm_start=False, **retry)
         except cp.error.SolverError as exc:
             raise SolverError(f"mpc: solver {self.solver} failed: {exc}") from None
         self.step_s.append(time.perf_counter() - t0)
@@ -250,6 +268,7 @@ class MPCPolicy(Policy):
             solver_median_s=float(np.median(self.solver_s)),
             overhead_median_s=float(np.median(self.overhead_s)),
             inaccurate_solves=len(self.inaccurate),
+            retried_solves=self.compiled.retries if self.compiled is not None else self.retries,
             first_inaccurate_stage=self.inaccurate[0] if self.inaccurate else None,
         )  # fmt: skip
 
