@@ -7,7 +7,8 @@ memory of each.
 
 Targets (issue 17): bus-long's bound <= 10 s on 2 workers, <= 1 GiB, within 0.01 % of the
 monolithic bound; a 2,750 km route (about 70 laps) in <= 120 s; the exponent <= 1.05.
-``--laps`` changes the sizes (e.g. 1,2,4,8,70 for the 2,750 km route).
+``--laps`` changes the sizes (e.g. 1,2,4,8,70 for the 2,750 km route; beyond 8 laps the
+battery has 5 strings for every 6 laps, so that it can serve the route).
 """
 
 from __future__ import annotations
@@ -43,7 +44,10 @@ def by_blocks(client, laps):
     import emsopt
     from emsopt.methods.convex import block_bound
 
-    problem = emsopt.load_scenario("bus-long", {"route.laps": laps}).problem()
+    over = {"route.laps": laps}
+    if laps > 8:  # bus-long's 5 battery strings serve 8 laps; 5 more for every 6 laps beyond
+        over["battery_cells_parallel"] = 5 * -(-laps // 6)
+    problem = emsopt.load_scenario("bus-long", over).problem()
     client.run(lambda: None)  # the workers up before the clock starts
     t0 = time.perf_counter()
     b = block_bound(problem, client=client)

@@ -29,11 +29,11 @@ def lap():
 
 def _blocks_at(problem, cuts, j_ub, lam, mu):
     """The blocks' certified sum at prices lam, mu (per cut)."""
-    _, z_up = chemical_energy_bounds(problem, j_ub)
+    z_bounds = chemical_energy_bounds(problem, j_ub)
     edges = np.concatenate(([0], cuts, [problem.n]))
     a, m = np.concatenate(([0.0], lam, [0.0])), np.concatenate(([0.0], mu, [0.0]))
     return sum(_block_value(problem, int(edges[b]), int(edges[b + 1]), (a[b], a[b + 1]), j_ub,
-                            z_up, "CLARABEL", (m[b], m[b + 1]))[0]
+                            z_bounds, "CLARABEL", (m[b], m[b + 1]))[0]
                for b in range(edges.size - 1))  # fmt: skip
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from ...errors import InvalidParameterError
 from .band import chemical_energy_bounds
-from .relaxation import Relaxation, _bound
+from .relaxation import CLARABEL_FIRST, Relaxation, _bound
 
 DEFAULT_BLOCK_STAGES = 2000
 DEFAULT_OVERLAP_STAGES = 300
@@ -75,7 +75,18 @@ def cut_points(n: int, block_stages: int, multiple_of: int = 1) -> np.ndarray:
     return np.linspace(0, n, blocks + 1).round().astype(int)[1:-1]
 
 
-def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_up, solver):
+def _z_start(z_bounds, k):
+    """The bounds on the chemical energy drawn before stage k (band.chemical_energy_bounds):
+    the lower one holds for every feasible trajectory, the upper one for those no worse than
+    the known one (the pin of 2c). The lower one also keeps Clarabel well posed: a block of
+    bus-long with the drawn energy free below took 189 iterations, 53 with both bounds."""
+    if k <= 0:
+        return {}
+    z_lo, z_up = z_bounds
+    return {"z_start_min_J": float(z_lo[k]), "z_start_max_J": float(z_up[k])}
+
+
+def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_bounds, solver):
     """The derivatives [J/J] of the optimum with respect to the SC energy at stages k0 and k1
     and to the chemical energy drawn before them (minus the value of one more joule there:
     about -1 for the SC's), estimated by the joint program on stages k0 - overlap .. k1 +
@@ -84,18 +95,21 @@ def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_up, solver):
     end."""
     a0, a1 = max(k0 - overlap, 0), min(k1 + overlap, problem.n)
     relax = Relaxation(problem, a1 - a0, start=a0, block=True, joint=True,
-                       upper_bound_J=upper_bound_J,
-                       z_start_max_J=float(z_up[a0]) if a0 > 0 else np.inf)  # fmt: skip
-    # prices need no certificate: one solve with the solver's defaults, reduced accuracy
-    # accepted (with free ends these programs are harder than the blocks: on bus-long one
-    # stalled at Clarabel's 200 iterations without iterative refinement, 65 with it)
-    try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", "Solution may be inaccurate")
-            relax.cp_problem.solve(solver=solver)
-        usable = relax.cp_problem.status in ("optimal", "optimal_inaccurate")
-    except Exception:  # cvxpy.SolverError and solver-specific failures: the full ladder
-        usable = False
+                       upper_bound_J=upper_bound_J, **_z_start(z_bounds, a0))  # fmt: skip
+    # prices need no certificate: Clarabel without iterative refinement, then with its
+    # defaults, reduced accuracy accepted; the full ladder where neither is usable (with the
+    # drawn energy bounded below at the start, 42 to 63 iterations a program on bus-long)
+    usable = False
+    for opts in (CLARABEL_FIRST, {}) if solver == "CLARABEL" else ({},):
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", "Solution may be inaccurate")
+                relax.cp_problem.solve(solver=solver, **opts)
+            usable = relax.cp_problem.status in ("optimal", "optimal_inaccurate")
+        except Exception:  # cvxpy.SolverError and solver-specific failures: the next try
+            usable = False
+        if usable:
+            break
     if not usable:
         relax.solve(solver)
     lam = -np.asarray(relax.balance.dual_value, dtype=float)
@@ -108,11 +122,12 @@ def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_up, solver):
     return at(lam, k0), at(lam, k1), at(mu, k0), at(mu, k1)
 
 
-def _block_value(problem, k0, k1, prices, upper_bound_J, z_up, solver, z_prices=(0.0, 0.0)):
+def _block_value(problem, k0, k1, prices, upper_bound_J, z_bounds, solver,
+                 z_prices=(0.0, 0.0)):  # fmt: skip
     """(certified optimum [J], status) of the block of stages k0 .. k1 - 1 with its prices."""
     relax = Relaxation(problem, k1 - k0, start=k0, block=True, joint=True,
                        upper_bound_J=upper_bound_J, prices=prices, z_prices=z_prices,
-                       z_start_max_J=float(z_up[k0]) if k0 > 0 else np.inf)  # fmt: skip
+                       **_z_start(z_bounds, k0))  # fmt: skip
     relax.solve(solver)
     return _bound(relax), relax.cp_problem.status
 
@@ -166,7 +181,7 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
         r = solve(problem, "aecms")
         upper_bound_J = r.objective_J if r.feasible else np.inf
     secs["upper_bound"] = time.perf_counter() - t0
-    _, z_up = chemical_energy_bounds(problem, upper_bound_J)
+    z_bounds = chemical_energy_bounds(problem, upper_bound_J)
     workers = 1
     if client is not None:
         try:
@@ -191,7 +206,14 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
         run(
             _prices_of_block,
             [
-                (int(edges[b]), int(edges[b + 1]), int(overlap_stages), upper_bound_J, z_up, solver)
+                (
+                    int(edges[b]),
+                    int(edges[b + 1]),
+                    int(overlap_stages),
+                    upper_bound_J,
+                    z_bounds,
+                    solver,
+                )
                 for b in range(nb)
             ],
         )
@@ -206,8 +228,8 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
     mu = np.concatenate((np.cumsum(own[::-1])[::-1], [0.0]))
     mu[0] = 0.0
     t0 = time.perf_counter()
-    args = [(int(edges[b]), int(edges[b + 1]), (lam[b], lam[b + 1]), upper_bound_J, z_up, solver,
-             (mu[b], mu[b + 1])) for b in range(nb)]  # fmt: skip
+    args = [(int(edges[b]), int(edges[b + 1]), (lam[b], lam[b + 1]), upper_bound_J, z_bounds,
+             solver, (mu[b], mu[b + 1])) for b in range(nb)]  # fmt: skip
     out = run(_block_value, args)
     secs["blocks"] = time.perf_counter() - t0
     prices = lam[1:-1]

@@ -42,12 +42,12 @@ class Relaxation:
                  joint: bool = False, upper_bound_J: float = np.inf, start: int = 0,
                  block: bool = False, prices: tuple[float, float] = (0.0, 0.0),
                  z_prices: tuple[float, float] = (0.0, 0.0),
-                 z_start_max_J: float = np.inf, sc_scale=None,
+                 z_start_max_J: float = np.inf, z_start_min_J: float = -np.inf, sc_scale=None,
                  sc_scale_min: float | None = None, battery_scale=None):  # fmt: skip
         """``block`` makes it one block of the decomposed bound (blocks.py, formulations/convex.md
         section 3b): stages ``start .. start + n - 1``; where start > 0 the SC energy at the
-        block's start is free in the SC window and the chemical energy drawn before it free up
-        to ``z_start_max_J``; where the block ends before the route, its end energy is free in
+        block's start is free in the SC window and the chemical energy drawn before it free
+        between ``z_start_min_J`` and ``z_start_max_J`` (band.chemical_energy_bounds); where the block ends before the route, its end energy is free in
         the window and the terminal condition is not its; ``prices`` (a, c) [J/J] add
         c E_end - a E_start to the objective, ``z_prices`` (a, c) [J/J] c W_end - a W_start,
         W the chemical energy drawn since the route's start.
@@ -190,6 +190,11 @@ class Relaxation:
             self.z_chain = self.z[1:] == self.z[:-1] + cp.multiply(self.h, self.q)
             cons += [
                 self.z[0] == 0.0 if first else self.z[0] <= z_start_max_J / E0,
+                *(
+                    []
+                    if first or not np.isfinite(z_start_min_J)
+                    else [self.z[0] >= z_start_min_J / E0]
+                ),
                 self.z_chain,
                 self.z >= z_min / E0 * b_scale,
                 cp.SOC(y + t, cp.vstack([2.0 * self.q, y - t]), axis=0),
