@@ -555,7 +555,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "the cuts (formulations/convex.md 3b), run on Dask")  # fmt: skip
     pb.add_argument("--overlap", type=int, metavar="N",
                     help="stages beyond each block of the programs that price its cuts "
-                    "(default 300)")  # fmt: skip
+                    "(default 200)")  # fmt: skip
     pb.add_argument("--workers", type=int, default=2, help="local cluster processes (default 2)")
     pb.add_argument("--scheduler", metavar="ADDRESS",
                     help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")  # fmt: skip

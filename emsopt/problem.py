@@ -43,7 +43,9 @@ class ProblemCache:
         "convex_sc_dual_stages": "the same multipliers per stage (ecms's costate shape)",
         "soc_band": "(J_ub, passes): the battery SoC band of the trajectories no worse than "
                     "J_ub",
-        "joint_envelope": "(samples, eps, J_ub, coordinate): the envelope's lines",
+        "joint_envelope": "(samples, eps, J_ub, coordinate, k0, k1): the envelope's lines of "
+                          "stages k0 .. k1 - 1",
+        "converter_majorant": "the converter's concave majorant (convex.converter_majorant)",
     }  # fmt: skip
 
     def __init__(self):
@@ -108,6 +110,22 @@ class ProblemCache:
 
     def __len__(self) -> int:
         return len(self._d)
+
+    def keys(self, kind: str | None = None) -> list:
+        """The keys stored, or those of one kind.
+
+        Parameters
+        ----------
+        kind : str, optional
+            Only the keys of this kind (the key itself or a tuple's first element).
+
+        Returns
+        -------
+        list
+            The keys.
+        """
+        return [k for k in self._d
+                if kind is None or (k[0] if isinstance(k, tuple) else k) == kind]  # fmt: skip
 
 
 @dataclass

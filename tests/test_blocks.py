@@ -9,7 +9,7 @@ import emsopt
 from emsopt.errors import EmsoptError, InfeasibleProblemError, InvalidParameterError
 from emsopt.family import random_problem
 from emsopt.methods.convex.band import chemical_energy_bounds
-from emsopt.methods.convex.blocks import _block_value, block_bound, cut_points
+from emsopt.methods.convex.blocks import _block_value, _z_start, block_bound, cut_points
 from emsopt.methods.convex.relaxation import Relaxation, _bound, plan_upper_bound
 
 
@@ -33,7 +33,7 @@ def _blocks_at(problem, cuts, j_ub, lam, mu):
     edges = np.concatenate(([0], cuts, [problem.n]))
     a, m = np.concatenate(([0.0], lam, [0.0])), np.concatenate(([0.0], mu, [0.0]))
     return sum(_block_value(problem, int(edges[b]), int(edges[b + 1]), (a[b], a[b + 1]), j_ub,
-                            z_bounds, "CLARABEL", (m[b], m[b + 1]))[0]
+                            _z_start(z_bounds, int(edges[b])), "CLARABEL", (m[b], m[b + 1]))[0]
                for b in range(edges.size - 1))  # fmt: skip
 
 

@@ -26,7 +26,7 @@ from .band import chemical_energy_bounds
 from .relaxation import CLARABEL_FIRST, Relaxation, _bound
 
 DEFAULT_BLOCK_STAGES = 2000
-DEFAULT_OVERLAP_STAGES = 300
+DEFAULT_OVERLAP_STAGES = 200
 
 
 @dataclass
@@ -76,17 +76,18 @@ def cut_points(n: int, block_stages: int, multiple_of: int = 1) -> np.ndarray:
 
 
 def _z_start(z_bounds, k):
-    """The bounds on the chemical energy drawn before stage k (band.chemical_energy_bounds):
-    the lower one holds for every feasible trajectory, the upper one for those no worse than
-    the known one (the pin of 2c). The lower one also keeps Clarabel well posed: a block of
-    bus-long with the drawn energy free below took 189 iterations, 53 with both bounds."""
+    """The bounds on the chemical energy drawn before stage k (band.chemical_energy_bounds),
+    as Relaxation's keywords: the lower one holds for every feasible trajectory, the upper one
+    for those no worse than the known one (the pin of 2c). The lower one also keeps Clarabel
+    well posed: a block of bus-long with the drawn energy free below took 189 iterations, 53
+    with both bounds. Two numbers, not the route's arrays, go to a worker."""
     if k <= 0:
         return {}
     z_lo, z_up = z_bounds
     return {"z_start_min_J": float(z_lo[k]), "z_start_max_J": float(z_up[k])}
 
 
-def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_bounds, solver):
+def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_start, solver):
     """The derivatives [J/J] of the optimum with respect to the SC energy at stages k0 and k1
     and to the chemical energy drawn before them (minus the value of one more joule there:
     about -1 for the SC's), estimated by the joint program on stages k0 - overlap .. k1 +
@@ -95,7 +96,7 @@ def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_bounds, solver):
     end."""
     a0, a1 = max(k0 - overlap, 0), min(k1 + overlap, problem.n)
     relax = Relaxation(problem, a1 - a0, start=a0, block=True, joint=True,
-                       upper_bound_J=upper_bound_J, **_z_start(z_bounds, a0))  # fmt: skip
+                       upper_bound_J=upper_bound_J, **z_start)  # fmt: skip
     # prices need no certificate: Clarabel without iterative refinement, then with its
     # defaults, reduced accuracy accepted; the full ladder where neither is usable (with the
     # drawn energy bounded below at the start, 42 to 63 iterations a program on bus-long)
@@ -122,12 +123,12 @@ def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_bounds, solver):
     return at(lam, k0), at(lam, k1), at(mu, k0), at(mu, k1)
 
 
-def _block_value(problem, k0, k1, prices, upper_bound_J, z_bounds, solver,
+def _block_value(problem, k0, k1, prices, upper_bound_J, z_start, solver,
                  z_prices=(0.0, 0.0)):  # fmt: skip
     """(certified optimum [J], status) of the block of stages k0 .. k1 - 1 with its prices."""
     relax = Relaxation(problem, k1 - k0, start=k0, block=True, joint=True,
                        upper_bound_J=upper_bound_J, prices=prices, z_prices=z_prices,
-                       **_z_start(z_bounds, k0))  # fmt: skip
+                       **z_start)  # fmt: skip
     relax.solve(solver)
     return _bound(relax), relax.cp_problem.status
 
@@ -145,7 +146,7 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
     block_stages : int, default 2000
         The most stages in a block (>= 2): the blocks' memory grows with it, not with the route.
         With a client, the number of blocks is rounded up to a multiple of its workers.
-    overlap_stages : int, default 300
+    overlap_stages : int, default 200
         Stages before and after each cut of the program that prices SC energy there (>= 1).
     upper_bound_J : float, optional
         The objective [J] of a feasible trajectory, which narrows the battery's SoC band
@@ -193,31 +194,30 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
 
     # the problem sent to every worker once, held until both passes are done
     remote = None if client is None else client.scatter(problem, broadcast=True, hash=False)
+    nb = edges.size - 1
+    # block b's price program and block b itself on the same worker, consecutive blocks
+    # together: the block's envelope lines are then its price window's (joint_envelope)
+    where = [None] * nb
+    if client is not None:
+        try:
+            names = sorted(client.scheduler_info().get("workers", {}))
+        except Exception:  # a client without scheduler info: the scheduler places them
+            names = []
+        if names:
+            where = [[names[b * len(names) // nb]] for b in range(nb)]
 
     def run(fn, args_list):
         if client is None:
             return [fn(problem, *a) for a in args_list]
-        futures = [client.submit(fn, remote, *a, pure=False) for a in args_list]
+        futures = [client.submit(fn, remote, *a, pure=False, workers=w, allow_other_workers=True)
+                   for a, w in zip(args_list, where)]  # fmt: skip
         return client.gather(futures)
 
     t0 = time.perf_counter()
-    nb = edges.size - 1
-    est = np.array(
-        run(
-            _prices_of_block,
-            [
-                (
-                    int(edges[b]),
-                    int(edges[b + 1]),
-                    int(overlap_stages),
-                    upper_bound_J,
-                    z_bounds,
-                    solver,
-                )
-                for b in range(nb)
-            ],
-        )
-    )
+    price_args = [(int(edges[b]), int(edges[b + 1]), int(overlap_stages), upper_bound_J,
+                   _z_start(z_bounds, max(int(edges[b]) - int(overlap_stages), 0)), solver)
+                  for b in range(nb)]  # fmt: skip
+    est = np.array(run(_prices_of_block, price_args))
     secs["prices"] = time.perf_counter() - t0
     # the SC energy's price at a cut: the mean of the two blocks' estimates (each from a
     # program whose end lies overlap_stages beyond the cut); the chemical energy's price: the
@@ -228,8 +228,9 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
     mu = np.concatenate((np.cumsum(own[::-1])[::-1], [0.0]))
     mu[0] = 0.0
     t0 = time.perf_counter()
-    args = [(int(edges[b]), int(edges[b + 1]), (lam[b], lam[b + 1]), upper_bound_J, z_bounds,
-             solver, (mu[b], mu[b + 1])) for b in range(nb)]  # fmt: skip
+    args = [(int(edges[b]), int(edges[b + 1]), (lam[b], lam[b + 1]), upper_bound_J,
+             _z_start(z_bounds, int(edges[b])), solver, (mu[b], mu[b + 1]))
+            for b in range(nb)]  # fmt: skip
     out = run(_block_value, args)
     secs["blocks"] = time.perf_counter() - t0
     prices = lam[1:-1]

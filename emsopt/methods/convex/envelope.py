@@ -231,6 +231,14 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
     key = ("joint_envelope", samples, eps_w, float(upper_bound_J), coordinate, k0, k1)
     if key in problem.cache:
         return problem.cache[key]
+    # a stage's lines depend on the stage alone: a window already built around this one has
+    # them (the bound by blocks builds each block's price window first, on the same worker)
+    for other in problem.cache.keys("joint_envelope"):
+        if other[:5] == key[:5] and other[5] <= k0 and k1 <= other[6]:
+            rows, a, b = problem.cache[other]
+            keep = (rows >= k0) & (rows < k1)
+            problem.cache[key] = (rows[keep], a[keep], b[keep])
+            return problem.cache[key]
     bat, st = problem.battery, problem.stages
     conv = problem.powertrain.converter
     p_bp, eta, rated = conv.kernel_args()

@@ -78,7 +78,11 @@ class Relaxation:
         sc = problem.supercapacitor
         bat = problem.battery
         conv = problem.powertrain.converter
-        self.majorant = converter_majorant(conv)
+        # a function of the converter alone, which the problem holds: built once per problem
+        self.majorant = problem.cache.get("converter_majorant")
+        if self.majorant is None:
+            self.majorant = problem.cache.setdefault("converter_majorant",
+                                                     converter_majorant(conv))  # fmt: skip
         pieces, psc_lo, psc_hi, _, _ = self.majorant
         self.kappa, self.voc_max = battery_kappa(bat, bat.soc_min, bat.soc_max)
         terminal = problem.terminal_sc if terminal is None else terminal
