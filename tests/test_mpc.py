@@ -124,8 +124,8 @@ def test_reduced_accuracy_solves_are_in_the_info_and_one_warning(lap, monkeypatc
     real = MPCPolicy._solve
     calls = []
 
-    def flaky(self):
-        status = real(self)
+    def flaky(self, values):
+        status = real(self, values)
         calls.append(status)
         return "optimal_inaccurate" if len(calls) % 3 == 0 and status == "optimal" else status
 

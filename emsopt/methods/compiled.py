@@ -189,19 +189,22 @@ class CompiledProgram:
             self.row_sign[:] = -1.0  # Clarabel: (-A) x + s = b, s in K
         self.a_sign = self.row_sign[a_idx]
 
-    def _theta(self):
+    def _theta(self, values=None):
         for p, col in self.params:
-            if p.value is None:
+            val = p.value if values is None else values.get(p)
+            if val is None:
                 raise SolverError(f"compiled program: Parameter {p.name()} has no value")
-            self.theta[col : col + p.size] = np.asarray(p.value, dtype=float).ravel(order="F")
+            self.theta[col : col + p.size] = np.asarray(val, dtype=float).ravel(order="F")
         return self.theta
 
     # -- solving --------------------------------------------------------------------------
-    def solve(self) -> str:
-        """Solve at the Parameters' current values; the status in cvxpy's words ("optimal",
-        "optimal_inaccurate", "infeasible", ...)."""
+    def solve(self, values: dict | None = None) -> str:
+        """Solve at the Parameters' current values, or at ``values`` (Parameter -> value, taken
+        as they are: without cvxpy's checks of a value's shape and sign, which cost a third of
+        a millisecond a step in mpc; every Parameter must have one); the status in cvxpy's
+        words ("optimal", "optimal_inaccurate", "infeasible", ...)."""
         t0 = time.perf_counter()
-        v = self.T @ self._theta()
+        v = self.T @ self._theta(values)
         q = v[self.sl_q]
         a = v[self.sl_a] * self.a_sign
         b = v[self.sl_b]
@@ -265,10 +268,16 @@ class CompiledProgram:
             dims_to_solver_cones,
         )
 
-        P = sp.csc_matrix((px, *self.p_pattern[:2]), shape=self.p_pattern[2])
-        A = sp.csc_matrix((a, *self.a_pattern[:2]), shape=self.a_pattern[2])
         if self.cones is None:
             self.cones = dims_to_solver_cones(self.dims)
+
+        def matrices():
+            P = sp.csc_matrix((px, *self.p_pattern[:2]), shape=self.p_pattern[2])
+            A = sp.csc_matrix((a, *self.a_pattern[:2]), shape=self.a_pattern[2])
+            # the nonzeros alone can update a solver where they are in the matrices' own order
+            # (canonical: sorted indices, no duplicates), as Clarabel stores them
+            self.values_update = bool(P.has_canonical_format and A.has_canonical_format)
+            return P, A
 
         def ready(solver, options):
             """The solver with this data: updated in place where allowed, else a new one."""
@@ -277,8 +286,13 @@ class CompiledProgram:
                 settings.verbose = False
                 for key, val in options.items():
                     setattr(settings, key, val)
+                P, A = matrices()
                 return clarabel.DefaultSolver(P, q, A, b, self.cones, settings)
-            solver.update(P=P, q=q, A=A, b=b)
+            if getattr(self, "values_update", False):
+                solver.update(P=px, q=q, A=a, b=b)  # no matrices built: a sixth of a step
+            else:
+                P, A = matrices()
+                solver.update(P=P, q=q, A=A, b=b)
             return solver
 
         self.solver = ready(self.solver, self.settings)

@@ -118,13 +118,23 @@ class QPApproximation:
             obj = obj + self.h @ wear
         self.cp_problem = cp.Problem(cp.Minimize(obj), cons)
 
+    def data_values(self, p_d, brake_cap, dt, e0, e_term, kappa) -> dict:
+        """The parameters' values, Parameter -> value (as Relaxation.data_values; kappa is not
+        the QP's)."""
+        h = np.asarray(dt, dtype=float) * P0 / E0
+        return {
+            self.P_D: np.asarray(p_d, dtype=float) / P0,
+            self.cap: np.asarray(brake_cap, dtype=float) / P0,
+            self.h: h,
+            self.sqrt_h: np.sqrt(h),
+            self.e_init: max(e0 / E0, 0.0),
+            self.e_term: max(e_term / E0, 0.0),
+        }
+
     def set_data(self, p_d, brake_cap, dt, e0, e_term, kappa):
-        self.P_D.value = np.asarray(p_d, dtype=float) / P0
-        self.cap.value = np.asarray(brake_cap, dtype=float) / P0
-        self.h.value = np.asarray(dt, dtype=float) * P0 / E0
-        self.sqrt_h.value = np.sqrt(self.h.value)
-        self.e_init.value = max(e0 / E0, 0.0)
-        self.e_term.value = max(e_term / E0, 0.0)
+        """Set the parameters' values (arguments as ``data_values``)."""
+        for param, val in self.data_values(p_d, brake_cap, dt, e0, e_term, kappa).items():
+            param.value = val
 
 
 def blocking(horizon: int, m: int) -> np.ndarray:
@@ -214,12 +224,14 @@ class MPCPolicy(Policy):
         p_d, cap, dt = aggregate(self.groups, pred, self.cap[sl], self.dt[sl])
         return p_d, cap, dt, e_sc, self.e_term, kappa
 
-    def _solve(self):
+    def _solve(self, values):
+        """Solve the horizon's program at ``values`` (Parameter -> value: the direct engine
+        takes them as they are, cvxpy from the Parameters, which decide set)."""
         import cvxpy as cp
 
         t0 = time.perf_counter()
         if self.compiled is not None:
-            status = self.compiled.solve()
+            status = self.compiled.solve(values)
             if status == "solver_error":  # as cvxpy raises it: not the horizon's infeasibility
                 raise SolverError(f"mpc: solver {self.solver} failed (status "
                                   f"{self.compiled.last_status!s})")  # fmt: skip
@@ -275,13 +287,17 @@ class MPCPolicy(Policy):
     def decide(self, k, state) -> float:
         st = self.problem.stages
         self.bar.update(k + 1)
-        self.prog.set_data(*self._data(k, state.e_sc, state.soc_batt))
-        status = self._solve()
+        values = self.prog.data_values(*self._data(k, state.e_sc, state.soc_batt))
+        if self.compiled is None:
+            for param, val in values.items():
+                param.value = val
+        status = self._solve(values)
         if status not in ("optimal", "optimal_inaccurate"):
             # the terminal target cannot be reached within the horizon: drop it for this stage
             self.relaxed += 1
+            values[self.prog.e_term] = 0.0
             self.prog.e_term.value = 0.0
-            status = self._solve()
+            status = self._solve(values)
             if status not in ("optimal", "optimal_inaccurate"):
                 self.bar.close()
                 raise InfeasibleProblemError(
@@ -293,7 +309,8 @@ class MPCPolicy(Policy):
         e_next = self._e_next()
         if k == st.n - 1:  # the last stage: the terminal condition, not the solver's tolerance
             e_next = max(e_next, self.e_term)
-        self._report()
+        if k == st.n - 1:  # the medians once, at the end (every step made it O(n^2))
+            self._report()
         if k == st.n - 1 and self.inaccurate:
             warnings.warn(
                 f"mpc: the solver ({self.solver}) solved {len(self.inaccurate)} of "

@@ -261,16 +261,24 @@ class Relaxation:
             obj = obj + z_prices[1] * self.z[n] - z_prices[0] * self.z[0]
         self.cp_problem = cp.Problem(cp.Minimize(obj), cons)
 
+    def data_values(self, p_d, brake_cap, dt, e0, e_term, kappa) -> dict:
+        """The parameters' values (parametric programs), Parameter -> value in the program's
+        units: demand, brake capacity and duration of the horizon's stages (arrays of length
+        n; pad with dt = 0 beyond the route's end), initial and terminal SC energy [J], kappa
+        [1/W]. For ``CompiledProgram.solve(values)``, which takes them without cvxpy's checks."""
+        return {
+            self.P_D: np.asarray(p_d, dtype=float) / P0,
+            self.cap: np.asarray(brake_cap, dtype=float) / P0,
+            self.h: np.asarray(dt, dtype=float) * P0 / E0,
+            self.e_init: max(e0 / E0, 0.0),
+            self.e_term: max(e_term / E0, 0.0),
+            self.inv_kp: 1.0 / (kappa * P0),
+        }
+
     def set_data(self, p_d, brake_cap, dt, e0, e_term, kappa):
-        """Values of the parameters (parametric programs): demand, brake capacity and duration
-        of the horizon's stages (arrays of length n; pad with dt = 0 beyond the route's end),
-        initial and terminal SC energy [J], kappa [1/W]."""
-        self.P_D.value = np.asarray(p_d, dtype=float) / P0
-        self.cap.value = np.asarray(brake_cap, dtype=float) / P0
-        self.h.value = np.asarray(dt, dtype=float) * P0 / E0
-        self.e_init.value = max(e0 / E0, 0.0)
-        self.e_term.value = max(e_term / E0, 0.0)
-        self.inv_kp.value = 1.0 / (kappa * P0)
+        """Set the parameters' values (parametric programs; arguments as ``data_values``)."""
+        for param, val in self.data_values(p_d, brake_cap, dt, e0, e_term, kappa).items():
+            param.value = val
 
     def solve(self, solver: str = "CLARABEL", **settings):
         """Solve the program; (status, seconds). Clarabel first runs without iterative
