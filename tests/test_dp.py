@@ -239,6 +239,24 @@ def test_the_plant_serves_the_dp_plan_of_a_full_battery_as_it_is():
     plan = emsopt.methods.get_method("dp").build(problem, **{
         k: d for k, (d, _) in emsopt.methods.get_method("dp").options.items()})  # fmt: skip
     assert plan.info["clipped_stages"] == 0
-    assert any(h.get("repair") for h in plan.info["history"])
+    # the repair re-solved a window around the clipped stages only (their ends pinned to the
+    # plan's energies), kept: no stage clipped, no worse than the plan it repaired
+    kept = plan.info["history"][plan.info["chosen_pass"] - 1]
+    repaired = plan.info["history"][plan.info["chosen_pass"] - 2]
+    assert kept["repair"] == "windows" and kept["windows"] == [(0, 205)]
+    assert repaired["clipped_stages"] > 0 and kept["simulated_J"] <= repaired["simulated_J"]
     table = emsopt.simulate(problem, plan).table
     assert np.array_equal(table[:, COL["P_cv"]], plan.P_cv)
+
+
+def test_where_no_window_repairs_the_plan_the_whole_route_does(monkeypatch):
+    """The windows' repair fails (here: forced), so the pass along the plan's own SoC over the
+    whole route repairs it, as before the windows: the same plant objective to 1e-9."""
+    from emsopt.methods import dp as dp_module
+
+    problem = emsopt.load_scenario("bus-vecto-urban").problem()
+    windows = emsopt.solve(problem, "dp")
+    monkeypatch.setattr(dp_module, "_window_repair", lambda *a, **k: None)
+    route = emsopt.solve(emsopt.load_scenario("bus-vecto-urban").problem(), "dp")
+    assert route.info["history"][-1]["repair"] == "route" and route.info["clipped_stages"] == 0
+    assert windows.objective_J == pytest.approx(route.objective_J, rel=1e-9)

@@ -665,22 +665,39 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
     best = min(ok, key=lambda m: history[m]["simulated_J"])
     if history[best]["clipped_stages"]:
         # the plant clipped the plan where the battery's SoC differed from the nominal one (a
-        # battery at its window's top takes less charge): one more pass along the SoC that
-        # plan actually had, kept if it simulates no worse with fewer clipped stages
-        bar = Progress(problem.n, f"dp pass {len(history) + 1} (repair)", progress)
-        sol = solve_on_grid(problem, grid, battery_along(problem, socs[best]),
-                            store_maps=store_maps, progress=bar)  # fmt: skip
-        transitions += sol["transitions"]
-        sim = simulate(problem, Plan(sol["P_cv"]))
-        history.append({"grid_points": grid.points, "predicted_J": sol["cost"],
-                        "simulated_J": sim.objective_J, "feasible": sim.feasible,
-                        "clipped_stages": _clipped(sim, sol["P_cv"]), "fine": True,
-                        "repair": True})  # fmt: skip
-        passes.append(sol)
-        old, new = history[best], history[-1]
-        if (new["feasible"] >= old["feasible"] and new["simulated_J"] <= old["simulated_J"]
-                and new["clipped_stages"] < old["clipped_stages"]):  # fmt: skip
-            best = len(history) - 1
+        # battery at its window's top takes less charge): the plan re-solved along the SoC it
+        # actually had, first on windows around the clipped stages (their ends pinned to the
+        # plan's own energies), then, where that is not kept, over the whole route; a repair
+        # is kept if it simulates no worse with fewer clipped stages
+        def better(new, old):
+            return (new["feasible"] >= old["feasible"] and new["simulated_J"] <= old["simulated_J"]
+                    and new["clipped_stages"] < old["clipped_stages"])  # fmt: skip
+
+        old = history[best]
+        window = None if store_maps else _window_repair(problem, grid, passes[best], socs[best])
+        if window is not None:
+            transitions += window["transitions"]
+            sim = simulate(problem, Plan(window["P_cv"]))
+            history.append({"grid_points": grid.points, "predicted_J": old["predicted_J"],
+                            "simulated_J": sim.objective_J, "feasible": sim.feasible,
+                            "clipped_stages": _clipped(sim, window["P_cv"]), "fine": True,
+                            "repair": "windows", "windows": window["windows"]})  # fmt: skip
+            passes.append(window)
+            if better(history[-1], old):
+                best = len(history) - 1
+        if best != len(history) - 1 or window is None:
+            bar = Progress(problem.n, f"dp pass {len(history) + 1} (repair)", progress)
+            sol = solve_on_grid(problem, grid, battery_along(problem, socs[best]),
+                                store_maps=store_maps, progress=bar)  # fmt: skip
+            transitions += sol["transitions"]
+            sim = simulate(problem, Plan(sol["P_cv"]))
+            history.append({"grid_points": grid.points, "predicted_J": sol["cost"],
+                            "simulated_J": sim.objective_J, "feasible": sim.feasible,
+                            "clipped_stages": _clipped(sim, sol["P_cv"]), "fine": True,
+                            "repair": "route"})  # fmt: skip
+            passes.append(sol)
+            if better(history[-1], old):
+                best = len(history) - 1
     sol = passes[best]
     # the plan as the plant runs it: a request the plant clipped is replaced by what it served
     # (the same trajectory and objective, so that the plan is a plant trajectory exactly)
@@ -700,6 +717,49 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
     if store_maps:
         info["cost_to_go_J"] = sol["cost_map"]
     return Plan(p_cv, predicted_objective_J=sol["cost"], info=info)
+
+
+REPAIR_MARGIN = 200  # stages before and after a clipped stage that its repair re-solves
+
+
+def _window_repair(problem, grid, sol, soc, margin: int = REPAIR_MARGIN):
+    """``sol``'s plan (a fine pass) re-solved along the battery SoC ``soc`` it had in the plant,
+    on windows of ``margin`` stages around each stage the plant clipped (overlapping windows
+    merged): each window starts from the plan's energy at its first stage and ends at the plan's
+    grid point at its last (the route's terminal condition where it reaches the end), so the
+    stages between windows keep the plan. A dict like solve_on_grid's (P_cv, path, the
+    predicted cost of ``sol``, its policy, transitions) plus ``windows``; None where a window
+    has no path (the route's repair then decides)."""
+    from ..simulate import simulate
+
+    n = problem.n
+    sim = simulate(problem, Plan(sol["P_cv"]))
+    served = sim.table[:, COL["P_cv"]]
+    bad = np.flatnonzero(np.abs(served - sol["P_cv"]) > 1e-9 * (np.abs(sol["P_cv"]) + 1.0))
+    windows: list[list[int]] = []
+    for k in bad:
+        a, b = max(int(k) - margin, 0), min(int(k) + margin + 1, n)
+        if windows and a <= windows[-1][1]:
+            windows[-1][1] = max(windows[-1][1], b)
+        else:
+            windows.append([a, b])
+    battery = battery_along(problem, soc)
+    path, p_cv = sol["path"].copy(), sol["P_cv"].copy()
+    transitions = 0
+    for a, b in windows:
+        e_a = problem.e_sc_initial if a == 0 else float(grid.e[path[a - 1]])
+        pin = None
+        if b < n:  # the plan's own energy at the window's end
+            pin = np.zeros(grid.points, dtype=bool)
+            pin[path[b - 1]] = True
+        try:
+            w = solve_on_grid(problem, grid, battery, k0=a, e0=e_a, k_end=b, terminal_valid=pin)
+        except InfeasibleProblemError:
+            return None
+        path[a:b], p_cv[a:b] = w["path"], w["P_cv"]
+        transitions += w["transitions"]
+    return {"path": path, "P_cv": p_cv, "cost": sol["cost"], "policy": sol["policy"],
+            "transitions": transitions, "windows": [tuple(w) for w in windows]}  # fmt: skip
 
 
 def _clipped(sim, p_cv) -> int:
