@@ -148,7 +148,13 @@ class Battery:
     @property
     def nominal_energy_kwh(self) -> float:
         """Pack nominal energy [kWh]: the capacity times the open-circuit voltage at SoC 0.5
-        (what a pack's price per kWh refers to)."""
+        (what a pack's price per kWh refers to).
+
+        Returns
+        -------
+        float
+            The energy [kWh].
+        """
         return float(self.ocv(0.5)) * self.capacity_ah / 1000.0
 
     @property

@@ -572,8 +572,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="size the battery's strings in parallel too, over this range (each "
                     "string keeps its cells' current limits; default: the scenario's battery)")  # fmt: skip
     pz.add_argument("--battery-price", dest="battery_price_eur_per_kwh", type=float,
-                    help="price of the battery [EUR/kWh of nominal energy] (default 150), with "
-                    "--battery-strings")  # fmt: skip
+                    help="price of the battery [EUR/kWh of nominal energy] (default 150): a "
+                    "string's price with --battery-strings, the wear's with --battery-wear")  # fmt: skip
     pz.add_argument("--battery-wear", dest="battery_wear", action="store_true",
                     help="price the battery's wear at the sizing's prices (the pack's price per "
                     "kWh against the energy's; default: the scenario's wear weight)")  # fmt: skip

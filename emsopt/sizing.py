@@ -207,8 +207,10 @@ def size(scenario, *, strings=(1, 8), battery_strings=None, trips=None, life_km=
     battery_strings : tuple of int, optional
         The range of battery strings in parallel (same rules), sized together with the SC's
         (formulations/sizing.md section 5): each string keeps its cells' current limits (the
-        scenario's pack limits over its strings) and the problem's wear weight, a price per %
-        of the pack, grows with the strings. Default: the scenario's battery, not sized.
+        vehicle's parameter set's pack limits over its own strings: scenario key
+        ``components.battery_limits_per_string``) and the problem's wear weight, a price per %
+        of the scenario's pack, grows with the strings. Default: the scenario's battery, not
+        sized.
     trips : float, optional
         Trips of the route over the vehicle's life (> 0); default ``life_km`` / the route's
         length.

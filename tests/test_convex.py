@@ -474,3 +474,19 @@ def test_the_bound_falls_back_to_the_relaxation_alone_when_the_joint_program_fai
     monkeypatch.setattr(convex.Relaxation, "solve", failing)
     with pytest.warns(RuntimeWarning, match="joint envelope failed.*unbounded"):
         assert lower_bound(prob) == plain
+
+
+def test_each_try_of_the_solve_ladder_runs_with_its_own_settings(monkeypatch):
+    """Relaxation.solve's first try (here one that cannot finish: 2 iterations) is followed by
+    Clarabel's defaults on a new solver: cvxpy's cached solver would keep the first try's
+    settings and stop again (as it did before each try got warm_start=False)."""
+    from emsopt.methods.convex import relaxation as rel
+
+    problem = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    ref = rel.Relaxation(problem, problem.n)
+    ref.solve()
+    monkeypatch.setattr(rel, "CLARABEL_FIRST", {"max_iter": 2})
+    relax = rel.Relaxation(problem, problem.n)
+    status, _ = relax.solve()
+    assert status == "optimal"
+    assert relax.cp_problem.value == pytest.approx(ref.cp_problem.value, rel=1e-7)

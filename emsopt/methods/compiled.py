@@ -199,10 +199,20 @@ class CompiledProgram:
 
     # -- solving --------------------------------------------------------------------------
     def solve(self, values: dict | None = None) -> str:
-        """Solve at the Parameters' current values, or at ``values`` (Parameter -> value, taken
-        as they are: without cvxpy's checks of a value's shape and sign, which cost a third of
-        a millisecond a step in mpc; every Parameter must have one); the status in cvxpy's
-        words ("optimal", "optimal_inaccurate", "infeasible", ...)."""
+        """Solve at the Parameters' current values, or at ``values``.
+
+        Parameters
+        ----------
+        values : dict, optional
+            cvxpy Parameter -> value, taken as they are: without cvxpy's checks of a value's
+            shape and sign, which cost a third of a millisecond a step in mpc; every Parameter
+            must have one.
+
+        Returns
+        -------
+        str
+            The status in cvxpy's words ("optimal", "optimal_inaccurate", "infeasible", ...).
+        """
         t0 = time.perf_counter()
         v = self.T @ self._theta(values)
         q = v[self.sl_q]

@@ -619,8 +619,9 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
             continue
         bar = Progress(problem.n, f"dp pass {it + 1} ({on.points} points)", progress)
         try:
-            sol = solve_on_grid(problem, on, battery_along(problem, soc_nominal),
-                                store_maps=store_maps and on is grid, progress=bar)  # fmt: skip
+            battery = battery_along(problem, soc_nominal)
+            sol = solve_on_grid(problem, on, battery, store_maps=store_maps and on is grid,
+                                progress=bar)  # fmt: skip
         except InfeasibleProblemError as exc:
             if it > 0 or retried:
                 raise
@@ -640,8 +641,9 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
             if on is coarse:  # a coarse grid can miss what the fine one holds: iterate there
                 on, coarse = grid, None
                 plan_grids[:] = [grid] * len(plan_grids)
-            sol = solve_on_grid(problem, on, battery_along(problem, soc_nominal),
-                                store_maps=store_maps, progress=bar)  # fmt: skip
+            battery = battery_along(problem, soc_nominal)
+            sol = solve_on_grid(problem, on, battery, store_maps=store_maps, progress=bar)
+        sol["battery"] = battery  # the battery model it planned with (a repair's reference)
         transitions += sol["transitions"]
         sim = simulate(problem, Plan(sol["P_cv"]))
         history.append({"grid_points": on.points, "predicted_J": sol["cost"],
@@ -678,7 +680,7 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
         if window is not None:
             transitions += window["transitions"]
             sim = simulate(problem, Plan(window["P_cv"]))
-            history.append({"grid_points": grid.points, "predicted_J": old["predicted_J"],
+            history.append({"grid_points": grid.points, "predicted_J": window["cost"],
                             "simulated_J": sim.objective_J, "feasible": sim.feasible,
                             "clipped_stages": _clipped(sim, window["P_cv"]), "fine": True,
                             "repair": "windows", "windows": window["windows"]})  # fmt: skip
@@ -727,9 +729,13 @@ def _window_repair(problem, grid, sol, soc, margin: int = REPAIR_MARGIN):
     on windows of ``margin`` stages around each stage the plant clipped (overlapping windows
     merged): each window starts from the plan's energy at its first stage and ends at the plan's
     grid point at its last (the route's terminal condition where it reaches the end), so the
-    stages between windows keep the plan. A dict like solve_on_grid's (P_cv, path, the
-    predicted cost of ``sol``, its policy, transitions) plus ``windows``; None where a window
-    has no path (the route's repair then decides)."""
+    stages between windows keep the plan. A dict like solve_on_grid's: P_cv, path, cost (the
+    DP's prediction of the spliced plan: ``sol``'s, less each window's old cost, the same
+    window solved along the battery ``sol`` planned with, where by the principle of
+    optimality ``sol``'s own path between the pins is optimal, plus the window's new cost),
+    policy (``sol``'s: the feedback table of the pass repaired, which the plan leaves inside
+    the windows), transitions, and ``windows``; None where a window has no path (the route's
+    repair then decides)."""
     from ..simulate import simulate
 
     n = problem.n
@@ -745,7 +751,7 @@ def _window_repair(problem, grid, sol, soc, margin: int = REPAIR_MARGIN):
             windows.append([a, b])
     battery = battery_along(problem, soc)
     path, p_cv = sol["path"].copy(), sol["P_cv"].copy()
-    transitions = 0
+    transitions, cost = 0, sol["cost"]
     for a, b in windows:
         e_a = problem.e_sc_initial if a == 0 else float(grid.e[path[a - 1]])
         pin = None
@@ -754,11 +760,14 @@ def _window_repair(problem, grid, sol, soc, margin: int = REPAIR_MARGIN):
             pin[path[b - 1]] = True
         try:
             w = solve_on_grid(problem, grid, battery, k0=a, e0=e_a, k_end=b, terminal_valid=pin)
+            was = solve_on_grid(problem, grid, sol["battery"], k0=a, e0=e_a, k_end=b,
+                                terminal_valid=pin)  # fmt: skip
         except InfeasibleProblemError:
             return None
         path[a:b], p_cv[a:b] = w["path"], w["P_cv"]
-        transitions += w["transitions"]
-    return {"path": path, "P_cv": p_cv, "cost": sol["cost"], "policy": sol["policy"],
+        transitions += w["transitions"] + was["transitions"]
+        cost += w["cost"] - was["cost"]
+    return {"path": path, "P_cv": p_cv, "cost": cost, "policy": sol["policy"],
             "transitions": transitions, "windows": [tuple(w) for w in windows]}  # fmt: skip
 
 

@@ -119,8 +119,18 @@ class QPApproximation:
         self.cp_problem = cp.Problem(cp.Minimize(obj), cons)
 
     def data_values(self, p_d, brake_cap, dt, e0, e_term, kappa) -> dict:
-        """The parameters' values, Parameter -> value (as Relaxation.data_values; kappa is not
-        the QP's)."""
+        """The parameters' values (as Relaxation.data_values; kappa is not the QP's).
+
+        Parameters
+        ----------
+        p_d, brake_cap, dt, e0, e_term, kappa
+            As Relaxation.data_values.
+
+        Returns
+        -------
+        dict
+            cvxpy Parameter -> value.
+        """
         h = np.asarray(dt, dtype=float) * P0 / E0
         return {
             self.P_D: np.asarray(p_d, dtype=float) / P0,
@@ -212,6 +222,19 @@ class MPCPolicy(Policy):
                      "solver": self.solver, "prediction": self.prediction,
                      "engine": "direct" if self.compiled is not None else "cvxpy"}  # fmt: skip
 
+    @property
+    def info(self) -> dict:
+        """What the run reports (Policy.info): the step's medians and counts computed when it
+        is read, not at every step (over all the steps so far, that was quadratic in the
+        route)."""
+        if getattr(self, "_stale", False):
+            self._report()
+        return self._info
+
+    @info.setter
+    def info(self, value: dict) -> None:
+        self._info = value
+
     def _data(self, k, e_sc, soc_batt):
         """The program's data at stage k from the measured state: the horizon's predicted
         demand (the present stage's measured), brake capacity and durations, aggregated into
@@ -274,7 +297,8 @@ class MPCPolicy(Policy):
         # step: one solve (the data's update included); solver: the solver's solve call
         # (engine cvxpy: the time the solver reports); overhead: the direct engine's data
         # product and the solver's update, or cvxpy's compilation_time
-        self.info.update(
+        self._stale = False
+        self._info.update(
             relaxed_horizons=self.relaxed, build_s=self.build_s, solves=len(self.step_s),
             step_median_s=float(np.median(self.step_s)),
             solver_median_s=float(np.median(self.solver_s)),
@@ -309,8 +333,7 @@ class MPCPolicy(Policy):
         e_next = self._e_next()
         if k == st.n - 1:  # the last stage: the terminal condition, not the solver's tolerance
             e_next = max(e_next, self.e_term)
-        if k == st.n - 1:  # the medians once, at the end (every step made it O(n^2))
-            self._report()
+        self._stale = True  # the step's figures: computed when info is read (_report)
         if k == st.n - 1 and self.inaccurate:
             warnings.warn(
                 f"mpc: the solver ({self.solver}) solved {len(self.inaccurate)} of "

@@ -105,7 +105,8 @@ def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_start, solver):
         try:
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", "Solution may be inaccurate")
-                relax.cp_problem.solve(solver=solver, **opts)
+                # a new solver each try (cvxpy's cached one would keep the first's settings)
+                relax.cp_problem.solve(solver=solver, warm_start=False, **opts)
             usable = relax.cp_problem.status in ("optimal", "optimal_inaccurate")
         except Exception:  # cvxpy.SolverError and solver-specific failures: the next try
             usable = False

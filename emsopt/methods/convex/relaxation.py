@@ -262,10 +262,25 @@ class Relaxation:
         self.cp_problem = cp.Problem(cp.Minimize(obj), cons)
 
     def data_values(self, p_d, brake_cap, dt, e0, e_term, kappa) -> dict:
-        """The parameters' values (parametric programs), Parameter -> value in the program's
-        units: demand, brake capacity and duration of the horizon's stages (arrays of length
-        n; pad with dt = 0 beyond the route's end), initial and terminal SC energy [J], kappa
-        [1/W]. For ``CompiledProgram.solve(values)``, which takes them without cvxpy's checks."""
+        """The parameters' values of a parametric program, in the program's units (for
+        ``CompiledProgram.solve(values)``, which takes them without cvxpy's checks).
+
+        Parameters
+        ----------
+        p_d, brake_cap : array_like
+            Demand and brake capacity of the horizon's stages [W] (length n).
+        dt : array_like
+            Their durations [s] (pad with dt = 0 beyond the route's end).
+        e0, e_term : float
+            Initial and terminal SC energy [J].
+        kappa : float
+            The battery's R / Voc^2 at the measured SoC [1/W].
+
+        Returns
+        -------
+        dict
+            cvxpy Parameter -> value.
+        """
         return {
             self.P_D: np.asarray(p_d, dtype=float) / P0,
             self.cap: np.asarray(brake_cap, dtype=float) / P0,
@@ -303,7 +318,9 @@ class Relaxation:
                 with warnings.catch_warnings():
                     if i < len(ladder) - 1:  # cvxpy's "may be inaccurate": handled here
                         warnings.filterwarnings("ignore", "Solution may be inaccurate")
-                    self.cp_problem.solve(solver=solver, **opts)
+                    # a new solver each try: cvxpy's cached one (warm_start) would keep the
+                    # settings of the try before and take only those given here
+                    self.cp_problem.solve(solver=solver, warm_start=False, **opts)
             except Exception as exc:  # cvxpy.SolverError and solver-specific failures
                 if first_try:
                     continue
