@@ -740,10 +740,8 @@ def _window_repair(problem, grid, sol, soc, margin: int = REPAIR_MARGIN):
 
     n = problem.n
     sim = simulate(problem, Plan(sol["P_cv"]))
-    served = sim.table[:, COL["P_cv"]]
-    bad = np.flatnonzero(np.abs(served - sol["P_cv"]) > 1e-9 * (np.abs(sol["P_cv"]) + 1.0))
     windows: list[list[int]] = []
-    for k in bad:
+    for k in _clipped_stages(sim, sol["P_cv"]):
         a, b = max(int(k) - margin, 0), min(int(k) + margin + 1, n)
         if windows and a <= windows[-1][1]:
             windows[-1][1] = max(windows[-1][1], b)
@@ -771,10 +769,15 @@ def _window_repair(problem, grid, sol, soc, margin: int = REPAIR_MARGIN):
             "transitions": transitions, "windows": [tuple(w) for w in windows]}  # fmt: skip
 
 
-def _clipped(sim, p_cv) -> int:
-    """How many stages' requests the plant clipped (served P_cv differs from the request)."""
+def _clipped_stages(sim, p_cv) -> np.ndarray:
+    """The stages whose requests the plant clipped (served P_cv differs from the request)."""
     served = sim.table[:, COL["P_cv"]]
-    return int(np.count_nonzero(np.abs(served - p_cv) > 1e-9 * (np.abs(p_cv) + 1.0)))
+    return np.flatnonzero(np.abs(served - p_cv) > 1e-9 * (np.abs(p_cv) + 1.0))
+
+
+def _clipped(sim, p_cv) -> int:
+    """How many stages' requests the plant clipped."""
+    return int(_clipped_stages(sim, p_cv).size)
 
 
 OPTIONS = {

@@ -17,6 +17,16 @@ ENVELOPE_OFFSET_W = 1e-3
 
 
 @njit(cache=True)
+def _shortfall(fs, xs, need_v, v, a, b0):
+    """How far F can lie below the line a x + b0 on sample interval v [W] (the smaller of
+    need_v less the line's gap below the samples, and F's fall across the interval; see
+    _stage_envelope)."""
+    gap = min(fs[v] - (a * xs[v] + b0), fs[v + 1] - (a * xs[v + 1] + b0))
+    flat = max(a * xs[v], a * xs[v + 1]) + b0 - fs[v + 1]
+    return min(need_v - gap, flat)
+
+
+@njit(cache=True)
 def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kappa, eps, out_a,
                     out_b, start):  # fmt: skip
     """One stage's lines (written from ``start``; returns the next free index) of a convex
@@ -151,7 +161,8 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
     # and 0 on that segment, so it grows away from it, and every sample lies on or above the
     # hull; once it reaches the largest finite need at a hull vertex, no interval beyond
     # that vertex has need_v - gap_v > 0. The scan stops there (the same maximum as over every
-    # interval, bit for bit); the intervals of infinite need are visited on their own.
+    # interval: the lines checked equal, array for array, on bus-vecto-urban and 14 family
+    # problems); the intervals of infinite need are visited on their own.
     need_max = 0.0
     n_inf = 0
     for v in range(n - 1):
@@ -188,16 +199,12 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
                         fs[edge] - (a * xs[edge] + b0) >= need_max):  # fmt: skip
                     break
                 if need[v] > 0.0:
-                    gap = min(fs[v] - (a * xs[v] + b0), fs[v + 1] - (a * xs[v + 1] + b0))
-                    flat = max(a * xs[v], a * xs[v + 1]) + b0 - fs[v + 1]
-                    short = min(need[v] - gap, flat)
+                    short = _shortfall(fs, xs, need[v], v, a, b0)
                     if short > margin:
                         margin = short
                 v = v - 1 if side == 0 else v + 1
         for v in infinite:
-            gap = min(fs[v] - (a * xs[v] + b0), fs[v + 1] - (a * xs[v + 1] + b0))
-            flat = max(a * xs[v], a * xs[v + 1]) + b0 - fs[v + 1]
-            short = min(need[v] - gap, flat)
+            short = _shortfall(fs, xs, need[v], v, a, b0)
             if short > margin:
                 margin = short
         out_b[q] = b0 - margin - ENVELOPE_OFFSET_W
