@@ -305,20 +305,24 @@ def backward_pass(
         lo_k, hi_k = reach_lo[k], reach_hi[k]
         count = 0
         for i in prange(lo_k, hi_k + 1):
-            work = np.empty(g)
             j0, j1 = band_from_caps(grid[i], dt[k], grid[0], de, g, e_min, e_max, cap_lo[i],
                                     cap_hi[i])  # fmt: skip
             best, bj, n_eval = best_transition_fast(
                 grid[i], max(j0, v_lo), min(j1, v_hi), grid, dt[k], p_d[k], brake_cap[k],
-                voc[k], rb[k], pb_lo[k], pb_hi[k], c_i, wear, c, r_sc, seg[0], seg[1], seg[2],
-                seg[3], seg[4], seg[5], pt_dis[i], pt_chg[i], need, allow, nxt, work,
+                voc[k], rb[k], pb_lo[k], pb_hi[k], c_i, wear, c, r_sc, seg[0], seg[1],
+                seg[2], seg[3], seg[4], seg[5], pt_dis[i], pt_chg[i], need, allow, nxt,
+                np.empty(g),
             )  # fmt: skip
             count += n_eval
             best_row[i] = best
             best_j[i] = bj
         evaluated += count
-        valid[:] = False
-        policy[k - k_off, :] = -1
+        # loops, not array expressions: numba makes each of those a parallel region of its own,
+        # and waking the threads (OpenMP, waiting passively) two more times a stage made a
+        # coarse pass 2.3x slower (BENCHMARKS.md, dp)
+        for i in range(g):
+            valid[i] = False
+            policy[k - k_off, i] = -1
         for i in range(lo_k, hi_k + 1):
             if best_j[i] >= 0:
                 cost[i] = best_row[i]
