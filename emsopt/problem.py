@@ -36,6 +36,8 @@ class ProblemCache:
                                "improvement_pct (None where that run is not feasible)",
         "convex_relaxation_plan": "(solver): the relaxation alone's plan run in the plant, a "
                                   "Result (convex.relaxation_plan)",
+        "convex_relaxation_point": "(solver): that relaxation's P_sc and P_int per stage [W], "
+                                   "where the joint program's lines are taken (solve_joint)",
         "convex_lower_bound": "(solver, joint): the certified lower bound [J]",
         "convex_bound_status": "(solver, joint): the solver status of the bound's program",
         "convex_sc_dual": "the relaxation alone's mean |multiplier| of the SC energy balance "
@@ -46,6 +48,8 @@ class ProblemCache:
         "joint_envelope": "(samples, eps, J_ub, coordinate, k0, k1): the envelope's lines of "
                           "stages k0 .. k1 - 1",
         "converter_majorant": "the converter's concave majorant (convex.converter_majorant)",
+        "block_point": "(a0, a1): the operating point of the price program of stages a0 .. "
+                       "a1 - 1 (blocks.py), where its block takes its envelope lines",
     }  # fmt: skip
 
     def __init__(self):

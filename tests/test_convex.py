@@ -490,3 +490,54 @@ def test_each_try_of_the_solve_ladder_runs_with_its_own_settings(monkeypatch):
     status, _ = relax.solve()
     assert status == "optimal"
     assert relax.cp_problem.value == pytest.approx(ref.cp_problem.value, rel=1e-7)
+
+
+def test_near_lines_keep_the_line_that_holds_and_its_neighbours():
+    from emsopt.methods.convex import relaxation as rel
+
+    # two stages: 5 lines y = m x (slopes -2..2) and 3 lines y = m x + 1 (slopes 0..2)
+    rows = np.array([0, 0, 0, 0, 0, 1, 1, 1])
+    a = np.array([-2.0, -1.0, 0.0, 1.0, 2.0, 0.0, 1.0, 2.0])
+    b = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0])
+    w = rel.ENVELOPE_NEAR_LINES
+    assert w == 2
+    # at x = -10 stage 0's slope -2 line holds: it and the next two; stage 1's slope 0 line
+    keep = rel._near_lines(rows, a, b, [{"sc": np.array([-10.0, -10.0])}], "sc")
+    assert keep.tolist() == [True, True, True, False, False, True, True, True]
+    # at x = 10 the steepest lines hold; with both points, the union
+    keep = rel._near_lines(rows, a, b, [{"sc": np.array([10.0, 10.0])}], "sc")
+    assert keep.tolist() == [False, False, True, True, True, True, True, True]
+    both = [{"sc": np.array([-10.0, 5.0])}, {"sc": np.array([10.0, 5.0])}]
+    assert rel._near_lines(rows, a, b, both, "sc").all()
+    assert rel._near_lines(rows, a, b, None, "sc").all()
+
+
+def test_the_joint_program_on_a_few_lines_reaches_the_whole_programs_optimum():
+    """solve_joint: from the relaxation alone's operating point one program (the default
+    bound), from a point far off the solution (every stage at the SC's most negative power)
+    more than one; each ends at the optimum of the program with every line, and the program on
+    a subset of the lines alone is a relaxation (its optimum no higher)."""
+    from emsopt.methods.convex import relaxation as rel
+
+    problem = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    j_ub = rel.plan_upper_bound(problem)
+
+    def make(near):
+        return rel.Relaxation(problem, problem.n, joint=True, upper_bound_J=j_ub, near=near)
+
+    whole = make(None)
+    whole.solve()
+    ref = whole.cp_problem.value
+    assert whole.envelope_violation() <= rel.ENVELOPE_VIOLATION_W
+    good = rel.solve_joint(make, rel._first_point(problem))
+    assert good.rounds == 1 and good.near is not None
+    assert good.cp_problem.value == pytest.approx(ref, rel=1e-7)
+    far = [{"sc": np.full(problem.n, -1e6), "internal": np.full(problem.n, -1e6)}]
+    once = make(far)
+    once.solve()
+    assert once.cp_problem.value <= ref * (1 + 1e-8)
+    assert once.envelope_violation() > rel.ENVELOPE_VIOLATION_W  # the lines left out matter
+    again = rel.solve_joint(make, far)
+    assert again.rounds > 1
+    assert again.cp_problem.value == pytest.approx(ref, rel=1e-7)
+    assert again.envelope_violation() <= rel.ENVELOPE_VIOLATION_W

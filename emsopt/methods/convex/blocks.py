@@ -23,7 +23,7 @@ import numpy as np
 
 from ...errors import InvalidParameterError
 from .band import chemical_energy_bounds
-from .relaxation import CLARABEL_FIRST, Relaxation, _bound
+from .relaxation import CLARABEL_FIRST, Relaxation, _bound, solve_joint
 
 DEFAULT_BLOCK_STAGES = 2000
 DEFAULT_OVERLAP_STAGES = 200
@@ -87,33 +87,38 @@ def _z_start(z_bounds, k):
     return {"z_start_min_J": float(z_lo[k]), "z_start_max_J": float(z_up[k])}
 
 
-def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_start, solver):
+def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_start, solver, near=None):
     """The derivatives [J/J] of the optimum with respect to the SC energy at stages k0 and k1
     and to the chemical energy drawn before them (minus the value of one more joule there:
     about -1 for the SC's), estimated by the joint program on stages k0 - overlap .. k1 +
     overlap - 1, ends free: minus the multipliers of the SC energy balance and of the
     chemical energy's sum there. (lam_k0, lam_k1, mu_k0, mu_k1); 0 at the route's start or
-    end."""
+    end. ``near``: an operating point of the window (solve_joint), or None (all lines)."""
     a0, a1 = max(k0 - overlap, 0), min(k1 + overlap, problem.n)
-    relax = Relaxation(problem, a1 - a0, start=a0, block=True, joint=True,
-                       upper_bound_J=upper_bound_J, **z_start)  # fmt: skip
-    # prices need no certificate: Clarabel without iterative refinement, then with its
-    # defaults, reduced accuracy accepted; the full ladder where neither is usable (with the
-    # drawn energy bounded below at the start, 42 to 63 iterations a program on bus-long)
-    usable = False
-    for opts in (CLARABEL_FIRST, {}) if solver == "CLARABEL" else ({},):
-        try:
-            with warnings.catch_warnings():
-                warnings.filterwarnings("ignore", "Solution may be inaccurate")
-                # a new solver each try (cvxpy's cached one would keep the first's settings)
-                relax.cp_problem.solve(solver=solver, warm_start=False, **opts)
-            usable = relax.cp_problem.status in ("optimal", "optimal_inaccurate")
-        except Exception:  # cvxpy.SolverError and solver-specific failures: the next try
-            usable = False
-        if usable:
-            break
-    if not usable:
+
+    def make(lines_near):
+        return Relaxation(problem, a1 - a0, start=a0, block=True, joint=True,
+                          upper_bound_J=upper_bound_J, near=lines_near, **z_start)  # fmt: skip
+
+    def loose(relax):
+        # prices need no certificate: Clarabel without iterative refinement, then with its
+        # defaults, reduced accuracy accepted; the full ladder where neither is usable (with
+        # the drawn energy bounded below at the start, 42 to 63 iterations on bus-long)
+        for opts in (CLARABEL_FIRST, {}) if solver == "CLARABEL" else ({},):
+            try:
+                with warnings.catch_warnings():
+                    warnings.filterwarnings("ignore", "Solution may be inaccurate")
+                    # a new solver each try (cvxpy's cached one would keep the first's settings)
+                    relax.cp_problem.solve(solver=solver, warm_start=False, **opts)
+                if relax.cp_problem.status in ("optimal", "optimal_inaccurate"):
+                    return
+            except Exception:  # cvxpy.SolverError and solver-specific failures: the next try
+                pass
         relax.solve(solver)
+
+    relax = solve_joint(make, None if near is None else [near], solver, solve=loose)
+    # its operating point: where the block's own program takes its envelope lines
+    problem.cache[("block_point", a0, a1)] = relax.operating_point()
     lam = -np.asarray(relax.balance.dual_value, dtype=float)
     mu = (-np.asarray(relax.z_chain.dual_value, dtype=float) if relax.energy_aware
           else np.zeros(a1 - a0))  # fmt: skip
@@ -126,11 +131,22 @@ def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_start, solver):
 
 def _block_value(problem, k0, k1, prices, upper_bound_J, z_start, solver,
                  z_prices=(0.0, 0.0)):  # fmt: skip
-    """(certified optimum [J], status) of the block of stages k0 .. k1 - 1 with its prices."""
-    relax = Relaxation(problem, k1 - k0, start=k0, block=True, joint=True,
-                       upper_bound_J=upper_bound_J, prices=prices, z_prices=z_prices,
-                       **z_start)  # fmt: skip
-    relax.solve(solver)
+    """(certified optimum [J], status) of the block of stages k0 .. k1 - 1 with its prices.
+    Its envelope lines are those near its price program's operating point where this worker
+    solved that program (solve_joint), else all."""
+    near = None
+    for key in problem.cache.keys("block_point"):
+        if key[1] <= k0 and k1 <= key[2]:
+            point = problem.cache[key]
+            near = [{c: v[k0 - key[1] : k1 - key[1]] for c, v in point.items()}]
+            break
+
+    def make(lines_near):
+        return Relaxation(problem, k1 - k0, start=k0, block=True, joint=True,
+                          upper_bound_J=upper_bound_J, prices=prices, z_prices=z_prices,
+                          near=lines_near, **z_start)  # fmt: skip
+
+    relax = solve_joint(make, near, solver)
     return _bound(relax), relax.cp_problem.status
 
 
@@ -177,11 +193,14 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
         raise InvalidParameterError(f"block_bound: overlap_stages={overlap_stages!r}; valid: >= 1")
     secs = {}
     t0 = time.perf_counter()
+    point = None
     if upper_bound_J is None:
         from ...solve import solve
 
         r = solve(problem, "aecms")
         upper_bound_J = r.objective_J if r.feasible else np.inf
+        # its operating point: where the price programs take their envelope lines
+        point = {"sc": r["P_sc"], "internal": r["P_sc_int"]}
     secs["upper_bound"] = time.perf_counter() - t0
     z_bounds = chemical_energy_bounds(problem, upper_bound_J)
     workers = 1
@@ -215,8 +234,14 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
         return client.gather(futures)
 
     t0 = time.perf_counter()
+    over = int(overlap_stages)
+
+    def window(b):  # the stages of block b's price program
+        return max(int(edges[b]) - over, 0), min(int(edges[b + 1]) + over, problem.n)
+
     price_args = [(int(edges[b]), int(edges[b + 1]), int(overlap_stages), upper_bound_J,
-                   _z_start(z_bounds, max(int(edges[b]) - int(overlap_stages), 0)), solver)
+                   _z_start(z_bounds, window(b)[0]), solver,
+                   None if point is None else {c: v[slice(*window(b))] for c, v in point.items()})
                   for b in range(nb)]  # fmt: skip
     est = np.array(run(_prices_of_block, price_args))
     secs["prices"] = time.perf_counter() - t0

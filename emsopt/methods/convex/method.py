@@ -13,9 +13,11 @@ from .relaxation import (
     P0,
     Relaxation,
     _bound,
+    _first_point,
     _remember_dual,
     _tracking_plan,
     plan_upper_bound,
+    solve_joint,
 )
 
 
@@ -30,9 +32,16 @@ def build(problem, *, solver, joint_envelope):
     t0 = time.perf_counter()
     j_ub = plan_upper_bound(problem, solver) if joint_envelope else np.inf
     t_ub = time.perf_counter() - t0
-    relax = Relaxation(problem, problem.n, joint=joint_envelope, upper_bound_J=j_ub)
-    t_build = time.perf_counter() - t0 - t_ub
-    status, t_solve = relax.solve(solver)
+    t1 = time.perf_counter()
+    relax = solve_joint(
+        lambda near: Relaxation(problem, problem.n, joint=joint_envelope, upper_bound_J=j_ub,
+                                near=near),
+        _first_point(problem, solver), solver,
+    )  # fmt: skip
+    t_all = time.perf_counter() - t1
+    t_solve = relax.solve_s
+    t_build = t_all - t_solve
+    status = relax.cp_problem.status
     bound = _bound(relax)
     problem.cache[("convex_lower_bound", solver, bool(joint_envelope))] = bound
     problem.cache[("convex_bound_status", solver, bool(joint_envelope))] = status
@@ -48,6 +57,7 @@ def build(problem, *, solver, joint_envelope):
         "first_pass_s": t_ub, "upper_bound_J": j_ub, "soc_band_width_max": band_width,
         "solver_s": relax.cp_problem.solver_stats.solve_time,
         "iterations": relax.cp_problem.solver_stats.num_iters,
+        "envelope_programs": relax.rounds,
         "slack": relax.slack(), "kappa_per_W": relax.kappa, "voc_max_V": relax.voc_max,
         "converter_pieces": len(relax.majorant[0]), "converter_margin_W": relax.majorant[3],
         "converter_deficit_W": relax.majorant[4], "P_cv_plan_W": relax.p_cv.value * P0,

@@ -43,7 +43,8 @@ class Relaxation:
                  block: bool = False, prices: tuple[float, float] = (0.0, 0.0),
                  z_prices: tuple[float, float] = (0.0, 0.0),
                  z_start_max_J: float = np.inf, z_start_min_J: float = -np.inf, sc_scale=None,
-                 sc_scale_min: float | None = None, battery_scale=None):  # fmt: skip
+                 sc_scale_min: float | None = None, battery_scale=None,
+                 near=None):  # fmt: skip
         """``block`` makes it one block of the decomposed bound (blocks.py, formulations/convex.md
         section 3b): stages ``start .. start + n - 1``; where start > 0 the SC energy at the
         block's start is free in the SC window and the chemical energy drawn before it free
@@ -66,7 +67,13 @@ class Relaxation:
         voltages stay. The battery's cone and its energy majorant are their perspectives (the
         loss P_chem^2 <= scale (Voc^2 / R) (P_chem - P_B), the majorant's lines a z + b scale),
         linear in the scale; the current limits and the wear's lines too. Not with ``joint``
-        (the joint envelope and the SoC band are the battery's at one size) or ``parametric``."""
+        (the joint envelope and the SoC band are the battery's at one size) or ``parametric``.
+
+        ``near`` (with ``joint``): a list of operating points, each a dict {"sc": P_sc [W],
+        "internal": P_int [W]} over the program's n stages; of each stage's joint-envelope
+        lines only those within ENVELOPE_NEAR_LINES of the line that holds at one of the points
+        enter the program (solve_joint checks the others at the solution and adds what is
+        violated). Fewer lines relax the program, so its optimum is a bound all the same."""
         import cvxpy as cp
 
         self.problem = problem
@@ -230,12 +237,18 @@ class Relaxation:
         self.terminal = terminal
         obj = self.h @ self.q  # chemical energy [MJ]
         c_i = problem.current_weight
+        self.envelope = {}  # coordinate -> all its lines (rows, a, b), those left out included
+        self.near = near if self.joint and near else None
+        near = self.near
         if self.joint:  # P_chem >= the per-stage convexified battery-through-converter cost
             window = (start, start + n) if block else None
             rows, a_j, b_j = joint_envelope(problem, upper_bound_J=upper_bound_J, stages=window)
             keep = (rows >= start) & (rows < start + n)
             rows, a_j, b_j = rows[keep] - start, a_j[keep], b_j[keep]
-            cons.append(self.q[rows] >= cp.multiply(a_j, self.p_sc[rows]) + b_j / P0)
+            self.envelope["sc"] = (rows, a_j, b_j)
+            sel = _near_lines(rows, a_j, b_j, near, "sc")
+            cons.append(self.q[rows[sel]] >= cp.multiply(a_j[sel], self.p_sc[rows[sel]])
+                        + b_j[sel] / P0)  # fmt: skip
         if self.joint and sc_scale is None:
             # the same in the SC internal power, the SC's loss at its largest energy (2b')
             window = (start, start + n) if block else None
@@ -244,7 +257,10 @@ class Relaxation:
                                             coordinate="internal", stages=window)  # fmt: skip
             keep = (rows >= start) & (rows < start + n)
             rows, a_j, b_j = rows[keep] - start, a_j[keep], b_j[keep]
-            cons.append(self.q[rows] >= cp.multiply(a_j, self.p_int[rows]) + b_j / P0)
+            self.envelope["internal"] = (rows, a_j, b_j)
+            sel = _near_lines(rows, a_j, b_j, near, "internal")
+            cons.append(self.q[rows[sel]] >= cp.multiply(a_j[sel], self.p_int[rows[sel]])
+                        + b_j[sel] / P0)  # fmt: skip
         if c_i > 0:  # c_I I^2 = c_I (P_chem / Voc)^2 >= c_I (P_chem / Voc_max,k)^2
             obj = obj + cp.sum(cp.multiply(c_i * P0 / voc_k**2 * self.h, cp.square(self.q)))
         self.wear = wear_power(problem, self.q, voc_k, cons, b_scale)
@@ -340,6 +356,21 @@ class Relaxation:
             raise SolverError(f"convex: solver {solver} returned status '{status}'")
         return status, time.perf_counter() - t0
 
+    def operating_point(self) -> dict:
+        """The solution's SC terminal and internal power per stage [W] (a point for ``near``)."""
+        return {"sc": self.p_sc.value * P0, "internal": self.p_int.value * P0}
+
+    def envelope_violation(self) -> float:
+        """The largest violation [W] at the solution of any joint-envelope line, those the
+        program left out included (0 where it has them all or none)."""
+        q = self.q.value * P0
+        point = self.operating_point()
+        worst = 0.0
+        for coord, (rows, a_j, b_j) in self.envelope.items():
+            if rows.size:
+                worst = max(worst, float(np.max(a_j * point[coord][rows] + b_j - q[rows])))
+        return worst
+
     def slack(self):
         """Largest slack [W] of each relaxed relation at the solution: how far the relaxed
         system wastes power compared with the plant's equalities."""
@@ -401,6 +432,68 @@ def wear_power(problem, p_chem, voc, cons, scale=1.0):
     return wear
 
 
+#: lines of each stage's joint envelope kept on each side of the one that holds at a known
+#: operating point (Relaxation's ``near``; solve_joint adds the others where violated)
+ENVELOPE_NEAR_LINES = 2
+#: a left-out line violated by more than this [W] at the solution is added (solve_joint)
+ENVELOPE_VIOLATION_W = 1e-3
+#: programs solved with some lines left out before the one with all of them (solve_joint)
+ENVELOPE_ROUNDS = 3
+
+
+def _near_lines(rows, a_j, b_j, near, coord):
+    """Mask of the lines (rows grouped by stage, each stage's in order of slope) within
+    ENVELOPE_NEAR_LINES of the line that holds at one of the points ``near`` (all lines where
+    ``near`` is None)."""
+    keep = np.zeros(rows.size, dtype=bool)
+    if near is None:
+        keep[:] = True
+        return keep
+    if rows.size == 0:
+        return keep
+    starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+    ends = np.r_[starts[1:], rows.size]
+    w = ENVELOPE_NEAR_LINES
+    for point in near:
+        v = a_j * point[coord][rows] + b_j
+        # the first line that holds the stage's largest value, per stage (a stable argmax)
+        top = np.maximum.reduceat(v, starts)
+        first = np.where(v == np.repeat(top, ends - starts), np.arange(rows.size), rows.size)
+        m = np.minimum.reduceat(first, starts)
+        lo = np.maximum(m - w, starts)
+        hi = np.minimum(m + w + 1, ends)
+        marks = np.zeros(rows.size + 1, dtype=np.int64)
+        np.add.at(marks, lo, 1)
+        np.add.at(marks, hi, -1)
+        keep |= np.cumsum(marks[:-1]) > 0
+    return keep
+
+
+def solve_joint(make, near, solver: str = "CLARABEL", solve=None):
+    """The joint program ``make(near)`` (a Relaxation) solved with the envelope's lines near
+    the operating points ``near`` only; where a left-out line is violated at the solution by
+    more than ENVELOPE_VIOLATION_W, again with the lines near that solution too, and after
+    ENVELOPE_ROUNDS such programs with all lines. With no line violated the optimum is the
+    whole program's (a point of the smaller program that keeps every line solves the whole
+    one); any program solved is a relaxation of it, so its optimum is a bound either way. On
+    bus-vecto-urban the relaxation alone's solution as the point leaves 5 of 37 lines a
+    stage, one program, Clarabel's time 1.34 -> 0.61 s (BENCHMARKS.md). Returns the solved
+    Relaxation (``rounds``: the programs solved, ``solve_s``: their time [s]). ``solve``: how
+    each program is solved (a function of the Relaxation; default its ``solve(solver)``)."""
+    points = list(near) if near else []
+    seconds = 0.0
+    for rounds in range(1, ENVELOPE_ROUNDS + 2):
+        relax = make(points if points and rounds <= ENVELOPE_ROUNDS else None)
+        t0 = time.perf_counter()
+        relax.solve(solver) if solve is None else solve(relax)
+        seconds += time.perf_counter() - t0
+        relax.rounds, relax.solve_s = rounds, seconds
+        if relax.near is None or relax.envelope_violation() <= ENVELOPE_VIOLATION_W:
+            return relax
+        points.append(relax.operating_point())
+    return relax
+
+
 def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
     """The relaxation's certified lower bound [J] on the objective of every feasible policy
     (cached per problem); ``joint`` adds the per-stage joint envelope of battery and converter
@@ -409,9 +502,12 @@ def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
     key = ("convex_lower_bound", solver, bool(joint))
     if key not in problem.cache:
         j_ub = plan_upper_bound(problem, solver) if joint else np.inf
-        relax = Relaxation(problem, problem.n, joint=joint, upper_bound_J=j_ub)
         try:
-            relax.solve(solver)
+            relax = solve_joint(
+                lambda near: Relaxation(problem, problem.n, joint=joint, upper_bound_J=j_ub,
+                                        near=near),
+                _first_point(problem, solver), solver,
+            )  # fmt: skip
         except SolverError as exc:
             if not joint:
                 raise
@@ -455,11 +551,19 @@ def relaxation_plan(problem, solver: str = "CLARABEL"):
 
         relax = Relaxation(problem, problem.n, joint=False)
         relax.solve(solver)
+        problem.cache[("convex_relaxation_point", solver)] = relax.operating_point()
         problem.cache.setdefault(("convex_lower_bound", solver, False), _bound(relax))
         problem.cache.setdefault(("convex_bound_status", solver, False), relax.cp_problem.status)
         _remember_dual(problem, relax)
         problem.cache[key] = simulate(problem, _tracking_plan(problem, relax), method="convex")
     return problem.cache[key]
+
+
+def _first_point(problem, solver: str = "CLARABEL"):
+    """[the relaxation alone's operating point] where relaxation_plan has solved it for this
+    problem (the joint program's lines near it: solve_joint), else None."""
+    point = problem.cache.get(("convex_relaxation_point", solver))
+    return None if point is None else [point]
 
 
 def _tracking_plan(problem, relax):
