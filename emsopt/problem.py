@@ -48,8 +48,6 @@ class ProblemCache:
         "joint_envelope": "(samples, eps, J_ub, coordinate, k0, k1): the envelope's lines of "
                           "stages k0 .. k1 - 1",
         "converter_majorant": "the converter's concave majorant (convex.converter_majorant)",
-        "block_point": "(a0, a1): the operating point of the price program of stages a0 .. "
-                       "a1 - 1 (blocks.py), where its block takes its envelope lines",
     }  # fmt: skip
 
     def __init__(self):

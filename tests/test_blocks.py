@@ -161,3 +161,16 @@ def test_emsopt_bound_on_the_command_line(tmp_path, capsys):
         assert main([*args, *bad]) == 2
         err = capsys.readouterr().err
         assert match in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_bound_by_blocks_does_not_depend_on_what_ran_before():
+    """Each block takes its envelope lines near its own price program's solution, handed to
+    it with its prices (not found in the problem's cache: a cached point of an earlier call
+    with other settings changed the bound by 3e-10 relative, which a review reproduced)."""
+    fresh = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    ref = block_bound(fresh, block_stages=40, overlap_stages=20)
+    seen = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    block_bound(seen, block_stages=40, overlap_stages=5)
+    again = block_bound(seen, block_stages=40, overlap_stages=20)
+    assert again.value_J == ref.value_J
+    assert np.array_equal(again.prices, ref.prices)

@@ -541,3 +541,31 @@ def test_the_joint_program_on_a_few_lines_reaches_the_whole_programs_optimum():
     assert again.rounds > 1
     assert again.cp_problem.value == pytest.approx(ref, rel=1e-7)
     assert again.envelope_violation() <= rel.ENVELOPE_VIOLATION_W
+
+
+def test_a_failing_program_on_a_few_lines_falls_back_to_all_lines(monkeypatch):
+    """A solver failure of a program with lines left out says nothing of the whole one:
+    solve_joint then solves the program with every line (before, lower_bound fell back to the
+    relaxation alone's weaker bound)."""
+    from emsopt.errors import SolverError
+    from emsopt.methods.convex import relaxation as rel
+
+    problem = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    j_ub = rel.plan_upper_bound(problem)
+
+    def make(near):
+        return rel.Relaxation(problem, problem.n, joint=True, upper_bound_J=j_ub, near=near)
+
+    whole = make(None)
+    whole.solve()
+    solve = rel.Relaxation.solve
+
+    def failing(self, *args, **kwargs):
+        if self.near is not None:
+            raise SolverError("convex: solver CLARABEL returned status 'unbounded'")
+        return solve(self, *args, **kwargs)
+
+    monkeypatch.setattr(rel.Relaxation, "solve", failing)
+    relax = rel.solve_joint(make, rel._first_point(problem))
+    assert relax.near is None
+    assert relax.cp_problem.value == pytest.approx(whole.cp_problem.value, rel=1e-9)

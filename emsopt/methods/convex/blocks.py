@@ -92,8 +92,10 @@ def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_start, solver, n
     and to the chemical energy drawn before them (minus the value of one more joule there:
     about -1 for the SC's), estimated by the joint program on stages k0 - overlap .. k1 +
     overlap - 1, ends free: minus the multipliers of the SC energy balance and of the
-    chemical energy's sum there. (lam_k0, lam_k1, mu_k0, mu_k1); 0 at the route's start or
-    end. ``near``: an operating point of the window (solve_joint), or None (all lines)."""
+    chemical energy's sum there. (lam_k0, lam_k1, mu_k0, mu_k1, point): the prices, 0 at the
+    route's start or end, and the program's operating point on stages k0 .. k1 - 1 (the
+    block's lines are taken near it). ``near``: an operating point of the window
+    (solve_joint), or None (all lines)."""
     a0, a1 = max(k0 - overlap, 0), min(k1 + overlap, problem.n)
 
     def make(lines_near):
@@ -117,8 +119,6 @@ def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_start, solver, n
         relax.solve(solver)
 
     relax = solve_joint(make, None if near is None else [near], solver, solve=loose)
-    # its operating point: where the block's own program takes its envelope lines
-    problem.cache[("block_point", a0, a1)] = relax.operating_point()
     lam = -np.asarray(relax.balance.dual_value, dtype=float)
     mu = (-np.asarray(relax.z_chain.dual_value, dtype=float) if relax.energy_aware
           else np.zeros(a1 - a0))  # fmt: skip
@@ -126,20 +126,17 @@ def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_start, solver, n
     def at(values, k):
         return float(values[k - a0 - 1]) if 0 < k < problem.n else 0.0
 
-    return at(lam, k0), at(lam, k1), at(mu, k0), at(mu, k1)
+    # its operating point on the block's own stages: where the block takes its lines
+    point = {c: v[k0 - a0 : k1 - a0] for c, v in relax.operating_point().items()}
+    return at(lam, k0), at(lam, k1), at(mu, k0), at(mu, k1), point
 
 
 def _block_value(problem, k0, k1, prices, upper_bound_J, z_start, solver,
-                 z_prices=(0.0, 0.0)):  # fmt: skip
-    """(certified optimum [J], status) of the block of stages k0 .. k1 - 1 with its prices.
-    Its envelope lines are those near its price program's operating point where this worker
-    solved that program (solve_joint), else all."""
-    near = None
-    for key in problem.cache.keys("block_point"):
-        if key[1] <= k0 and k1 <= key[2]:
-            point = problem.cache[key]
-            near = [{c: v[k0 - key[1] : k1 - key[1]] for c, v in point.items()}]
-            break
+                 z_prices=(0.0, 0.0), point=None):  # fmt: skip
+    """(certified optimum [J], status) of the block of stages k0 .. k1 - 1 with its prices; its
+    envelope lines those near ``point`` (its price program's operating point, solve_joint) where
+    given, else all."""
+    near = None if point is None else [point]
 
     def make(lines_near):
         return Relaxation(problem, k1 - k0, start=k0, block=True, joint=True,
@@ -243,7 +240,9 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
                    _z_start(z_bounds, window(b)[0]), solver,
                    None if point is None else {c: v[slice(*window(b))] for c, v in point.items()})
                   for b in range(nb)]  # fmt: skip
-    est = np.array(run(_prices_of_block, price_args))
+    priced = run(_prices_of_block, price_args)
+    est = np.array([r[:4] for r in priced])
+    points = [r[4] for r in priced]
     secs["prices"] = time.perf_counter() - t0
     # the SC energy's price at a cut: the mean of the two blocks' estimates (each from a
     # program whose end lies overlap_stages beyond the cut); the chemical energy's price: the
@@ -255,7 +254,7 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
     mu[0] = 0.0
     t0 = time.perf_counter()
     args = [(int(edges[b]), int(edges[b + 1]), (lam[b], lam[b + 1]), upper_bound_J,
-             _z_start(z_bounds, int(edges[b])), solver, (mu[b], mu[b + 1]))
+             _z_start(z_bounds, int(edges[b])), solver, (mu[b], mu[b + 1]), points[b])
             for b in range(nb)]  # fmt: skip
     out = run(_block_value, args)
     secs["blocks"] = time.perf_counter() - t0

@@ -237,7 +237,7 @@ class Relaxation:
         self.terminal = terminal
         obj = self.h @ self.q  # chemical energy [MJ]
         c_i = problem.current_weight
-        self.envelope = {}  # coordinate -> all its lines (rows, a, b), those left out included
+        self.envelope = {}  # coordinate -> the lines (rows, a, b) the program left out (near)
         self.near = near if self.joint and near else None
         near = self.near
         if self.joint:  # P_chem >= the per-stage convexified battery-through-converter cost
@@ -245,8 +245,8 @@ class Relaxation:
             rows, a_j, b_j = joint_envelope(problem, upper_bound_J=upper_bound_J, stages=window)
             keep = (rows >= start) & (rows < start + n)
             rows, a_j, b_j = rows[keep] - start, a_j[keep], b_j[keep]
-            self.envelope["sc"] = (rows, a_j, b_j)
             sel = _near_lines(rows, a_j, b_j, near, "sc")
+            self.envelope["sc"] = (rows[~sel], a_j[~sel], b_j[~sel])
             cons.append(self.q[rows[sel]] >= cp.multiply(a_j[sel], self.p_sc[rows[sel]])
                         + b_j[sel] / P0)  # fmt: skip
         if self.joint and sc_scale is None:
@@ -257,8 +257,8 @@ class Relaxation:
                                             coordinate="internal", stages=window)  # fmt: skip
             keep = (rows >= start) & (rows < start + n)
             rows, a_j, b_j = rows[keep] - start, a_j[keep], b_j[keep]
-            self.envelope["internal"] = (rows, a_j, b_j)
             sel = _near_lines(rows, a_j, b_j, near, "internal")
+            self.envelope["internal"] = (rows[~sel], a_j[~sel], b_j[~sel])
             cons.append(self.q[rows[sel]] >= cp.multiply(a_j[sel], self.p_int[rows[sel]])
                         + b_j[sel] / P0)  # fmt: skip
         if c_i > 0:  # c_I I^2 = c_I (P_chem / Voc)^2 >= c_I (P_chem / Voc_max,k)^2
@@ -361,8 +361,8 @@ class Relaxation:
         return {"sc": self.p_sc.value * P0, "internal": self.p_int.value * P0}
 
     def envelope_violation(self) -> float:
-        """The largest violation [W] at the solution of any joint-envelope line, those the
-        program left out included (0 where it has them all or none)."""
+        """The largest violation [W] at the solution of the joint-envelope lines the program
+        left out (``near``; 0 where it left none out)."""
         q = self.q.value * P0
         point = self.operating_point()
         worst = 0.0
@@ -473,7 +473,7 @@ def solve_joint(make, near, solver: str = "CLARABEL", solve=None):
     """The joint program ``make(near)`` (a Relaxation) solved with the envelope's lines near
     the operating points ``near`` only; where a left-out line is violated at the solution by
     more than ENVELOPE_VIOLATION_W, again with the lines near that solution too, and after
-    ENVELOPE_ROUNDS such programs with all lines. With no line violated the optimum is the
+    ENVELOPE_ROUNDS such programs (or where one fails with a SolverError) with all lines. With no line violated the optimum is the
     whole program's (a point of the smaller program that keeps every line solves the whole
     one); any program solved is a relaxation of it, so its optimum is a bound either way. On
     bus-vecto-urban the relaxation alone's solution as the point leaves 5 of 37 lines a
@@ -482,16 +482,28 @@ def solve_joint(make, near, solver: str = "CLARABEL", solve=None):
     each program is solved (a function of the Relaxation; default its ``solve(solver)``)."""
     points = list(near) if near else []
     seconds = 0.0
-    for rounds in range(1, ENVELOPE_ROUNDS + 2):
-        relax = make(points if points and rounds <= ENVELOPE_ROUNDS else None)
+    rounds = 0
+    while True:
+        rounds += 1
+        full = not points or rounds > ENVELOPE_ROUNDS
+        relax = make(None if full else points)
         t0 = time.perf_counter()
-        relax.solve(solver) if solve is None else solve(relax)
+        try:
+            relax.solve(solver) if solve is None else solve(relax)
+        except SolverError:
+            # a smaller program that fails says nothing of the whole one: solve that
+            # (infeasibility is raised: a relaxation of it that is infeasible proves it so)
+            if full:
+                raise
+            seconds += time.perf_counter() - t0
+            points, rounds = [], ENVELOPE_ROUNDS
+            continue
         seconds += time.perf_counter() - t0
         relax.rounds, relax.solve_s = rounds, seconds
-        if relax.near is None or relax.envelope_violation() <= ENVELOPE_VIOLATION_W:
+        if full or relax.envelope_violation() <= ENVELOPE_VIOLATION_W:
             return relax
         points.append(relax.operating_point())
-    return relax
+        relax = None  # the next program is built without this one in memory
 
 
 def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
