@@ -512,11 +512,9 @@ def test_near_lines_keep_the_line_that_holds_and_its_neighbours():
     assert rel._near_lines(rows, a, b, None, "sc").all()
 
 
-def test_the_joint_program_on_a_few_lines_reaches_the_whole_programs_optimum():
-    """solve_joint: from the relaxation alone's operating point one program (the default
-    bound), from a point far off the solution (every stage at the SC's most negative power)
-    more than one; each ends at the optimum of the program with every line, and the program on
-    a subset of the lines alone is a relaxation (its optimum no higher)."""
+def _lap_joint_program():
+    """One lap of bus-sort2: (problem, make(near) -> its joint Relaxation on the lines near
+    ``near``, the program with every line solved)."""
     from emsopt.methods.convex import relaxation as rel
 
     problem = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
@@ -527,6 +525,17 @@ def test_the_joint_program_on_a_few_lines_reaches_the_whole_programs_optimum():
 
     whole = make(None)
     whole.solve()
+    return problem, make, whole
+
+
+def test_the_joint_program_on_a_few_lines_reaches_the_whole_programs_optimum():
+    """solve_joint: from the relaxation alone's operating point one program (the default
+    bound), from a point far off the solution (every stage at the SC's most negative power)
+    more than one; each ends at the optimum of the program with every line, and the program on
+    a subset of the lines alone is a relaxation (its optimum no higher)."""
+    from emsopt.methods.convex import relaxation as rel
+
+    problem, make, whole = _lap_joint_program()
     ref = whole.cp_problem.value
     assert whole.envelope_violation() <= rel.ENVELOPE_VIOLATION_W
     good = rel.solve_joint(make, rel._first_point(problem))
@@ -550,14 +559,7 @@ def test_a_failing_program_on_a_few_lines_falls_back_to_all_lines(monkeypatch):
     from emsopt.errors import SolverError
     from emsopt.methods.convex import relaxation as rel
 
-    problem = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
-    j_ub = rel.plan_upper_bound(problem)
-
-    def make(near):
-        return rel.Relaxation(problem, problem.n, joint=True, upper_bound_J=j_ub, near=near)
-
-    whole = make(None)
-    whole.solve()
+    problem, make, whole = _lap_joint_program()
     solve = rel.Relaxation.solve
 
     def failing(self, *args, **kwargs):
