@@ -87,6 +87,11 @@ def _z_start(z_bounds, k):
     return {"z_start_min_J": float(z_lo[k]), "z_start_max_J": float(z_up[k])}
 
 
+def _price_window(k0, k1, overlap, n):
+    """The stages (a0, a1) of the price program of the block of stages k0 .. k1 - 1."""
+    return max(k0 - overlap, 0), min(k1 + overlap, n)
+
+
 def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_start, solver, near=None):
     """The derivatives [J/J] of the optimum with respect to the SC energy at stages k0 and k1
     and to the chemical energy drawn before them (minus the value of one more joule there:
@@ -96,7 +101,7 @@ def _prices_of_block(problem, k0, k1, overlap, upper_bound_J, z_start, solver, n
     route's start or end, and the program's operating point on stages k0 .. k1 - 1 (the
     block's lines are taken near it). ``near``: an operating point of the window
     (solve_joint), or None (all lines)."""
-    a0, a1 = max(k0 - overlap, 0), min(k1 + overlap, problem.n)
+    a0, a1 = _price_window(k0, k1, overlap, problem.n)
 
     def make(lines_near):
         return Relaxation(problem, a1 - a0, start=a0, block=True, joint=True,
@@ -231,10 +236,9 @@ def block_bound(problem, *, block_stages: int = DEFAULT_BLOCK_STAGES,
         return client.gather(futures)
 
     t0 = time.perf_counter()
-    over = int(overlap_stages)
 
-    def window(b):  # the stages of block b's price program
-        return max(int(edges[b]) - over, 0), min(int(edges[b + 1]) + over, problem.n)
+    def window(b):
+        return _price_window(int(edges[b]), int(edges[b + 1]), int(overlap_stages), problem.n)
 
     price_args = [(int(edges[b]), int(edges[b + 1]), int(overlap_stages), upper_bound_J,
                    _z_start(z_bounds, window(b)[0]), solver,
