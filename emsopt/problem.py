@@ -39,6 +39,10 @@ class ProblemCache:
         "convex_relaxation_point": "(solver): that relaxation's P_sc and P_int per stage [W], "
                                    "where the joint program's lines are taken (solve_joint)",
         "convex_lower_bound": "(solver, joint): the certified lower bound [J]",
+        "convex_joint_energy": "(solver): the SC energy [J] of the default bound's program's "
+                               "solution",
+        "convex_joint_plan": "(solver): that solution's plan run in the plant, a Result, or "
+                             "None where the program failed (convex.joint_plan)",
         "convex_bound_status": "(solver, joint): the solver status of the bound's program",
         "convex_sc_dual": "the relaxation alone's mean |multiplier| of the SC energy balance "
                           "(ecms's first guess)",

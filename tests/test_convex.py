@@ -571,3 +571,32 @@ def test_a_failing_program_on_a_few_lines_falls_back_to_all_lines(monkeypatch):
     relax = rel.solve_joint(make, rel._first_point(problem))
     assert relax.near is None
     assert relax.cp_problem.value == pytest.approx(whole.cp_problem.value, rel=1e-9)
+
+
+def test_joint_plan_is_convexs_plan_and_none_where_the_joint_program_failed(monkeypatch):
+    """joint_plan (ecms's tracking reference) is the plant run of convex's own plan, whichever
+    of lower_bound and convex solved the program first; None where the joint program failed
+    and the bound fell back to the relaxation alone (ecms then tracks the relaxation's plan)."""
+    from emsopt.errors import SolverError
+    from emsopt.methods.convex import joint_plan
+    from emsopt.methods.convex import relaxation as rel
+
+    first = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    by_bound = joint_plan(first)
+    other = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    plan = emsopt.solve(other, "convex")
+    assert np.array_equal(joint_plan(other).e_sc, plan.e_sc)
+    assert np.array_equal(by_bound.e_sc, plan.e_sc)
+    solve = rel.Relaxation.solve
+
+    def failing(self, *args, **kwargs):
+        if self.joint:
+            raise SolverError("convex: solver CLARABEL returned status 'unbounded'")
+        return solve(self, *args, **kwargs)
+
+    monkeypatch.setattr(rel.Relaxation, "solve", failing)
+    broken = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    with pytest.warns(RuntimeWarning, match="joint envelope failed"):
+        assert joint_plan(broken) is None
+    res = emsopt.solve(broken, "ecms", costate="tracking")
+    assert res.feasible

@@ -7,7 +7,8 @@ equivalence factor. With ``costate="dynamic"`` it follows PMP's costate equation
 ds/dt = s dP_sc_int/dE at the chosen request (E enters through the SC voltage); with
 "constant" it stays s_0; with "relaxation" it is s_0 times the shape of the convex relaxation's
 multipliers along the route; with "tracking" that, times exp(-gain (E - E_ref) / window), where
-E_ref is the SC energy of the relaxation's plan (one run per gain); "auto" (default) shoots all
+E_ref is the SC energy of the plan of the default bound's program (``convex``'s plan, the
+relaxation alone's where that program failed; one run per gain); "auto" (default) shoots all
 of them and keeps the least simulated objective. The initial factor s_0 is found by shooting: the final SC energy rises with s_0
 (dearer SC energy, less of it used), so s_0 is bracketed and bisected to the smallest value
 whose closed-loop run meets the terminal condition; a jump of the terminal map (a
@@ -187,15 +188,18 @@ def build(problem, *, s0, costate, arcs, max_shots, tolerance, search_shots, sca
         label = mode if gain is None else f"tracking (gain {gain:g})"
         profile, track = np.ones(problem.n), None
         if mode in ("relaxation", "tracking"):
-            from .convex import relaxation_plan, sc_dual_profile
+            from .convex import joint_plan, relaxation_plan, sc_dual_profile
 
             shape = sc_dual_profile(problem)
             if shape is None:  # no dual to follow: the mode is the constant one
                 failures.append((label, "the relaxation gives no finite dual"))
                 continue
             profile = shape
-            if mode == "tracking":  # the SC energy at the start of each stage of its plan
-                track = (relaxation_plan(problem).e_sc[:-1], gain)
+            if mode == "tracking":  # the SC energy at the start of each stage of the plan of
+                # the default bound's program (the relaxation alone's where that failed)
+                ref = joint_plan(problem)
+                ref = relaxation_plan(problem) if ref is None else ref
+                track = (ref.e_sc[:-1], gain)
         try:
             run = _shoot(problem, mode == "dynamic", reset, guess, profile, shots, tolerance,
                          search_shots, scan_shots, blend, track)  # fmt: skip
@@ -398,9 +402,9 @@ register(
             "auto",
             "'constant', 'dynamic' (ds/dt = s dP_int/dE), 'relaxation' (the shape of the "
             "relaxation's multipliers along the route, times a shot factor), 'tracking' (the "
-            "same, times exp(-tracking_gain (E - E_ref) / window) with E_ref the relaxation "
-            "plan's SC energy, one run per gain) or 'auto' (all of them, the least simulated "
-            "objective)",
+            "same, times exp(-tracking_gain (E - E_ref) / window) with E_ref the SC energy of "
+            "convex's plan, the default bound's program, one run per gain) or 'auto' (all of "
+            "them, the least simulated objective)",
         ),
         "tracking_gains": (
             (0.5, 2.0),

@@ -64,6 +64,7 @@ from .relaxation import (  # noqa: F401
     P0,
     Relaxation,
     bound_status,
+    joint_plan,
     lower_bound,
     plan_upper_bound,
     relaxation_plan,

@@ -15,6 +15,7 @@ from .relaxation import (
     _bound,
     _first_point,
     _remember_dual,
+    _remember_joint_plan,
     _tracking_plan,
     plan_upper_bound,
     solve_joint,
@@ -46,6 +47,7 @@ def build(problem, *, solver, joint_envelope):
     problem.cache[("convex_lower_bound", solver, bool(joint_envelope))] = bound
     problem.cache[("convex_bound_status", solver, bool(joint_envelope))] = status
     _remember_dual(problem, relax)
+    _remember_joint_plan(problem, relax, solver)
     plan = _tracking_plan(problem, relax)
     plan.predicted_objective_J = bound
     band_width = None
