@@ -458,12 +458,11 @@ def test_the_bound_where_the_battery_root_sets_the_cut():
             assert np.all(a * r["P_sc"][rows] + b <= r["P_chem"][rows] + 1e-6), method
 
 
-def test_the_bound_falls_back_to_the_relaxation_alone_when_the_joint_program_fails(monkeypatch):
+def _fail_joint_programs(monkeypatch):
+    """Every program with the joint envelope fails in the solver (the relaxation alone solves)."""
     from emsopt.errors import SolverError
     from emsopt.methods import convex
 
-    prob = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
-    plain = lower_bound(prob, joint=False)
     solve = convex.Relaxation.solve
 
     def failing(self, *args, **kwargs):
@@ -472,6 +471,13 @@ def test_the_bound_falls_back_to_the_relaxation_alone_when_the_joint_program_fai
         return solve(self, *args, **kwargs)
 
     monkeypatch.setattr(convex.Relaxation, "solve", failing)
+
+
+def test_the_bound_falls_back_to_the_relaxation_alone_when_the_joint_program_fails(monkeypatch):
+
+    prob = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    plain = lower_bound(prob, joint=False)
+    _fail_joint_programs(monkeypatch)
     with pytest.warns(RuntimeWarning, match="joint envelope failed.*unbounded"):
         assert lower_bound(prob) == plain
 
@@ -577,9 +583,7 @@ def test_joint_plan_is_convexs_plan_and_none_where_the_joint_program_failed(monk
     """joint_plan (ecms's tracking reference) is the plant run of convex's own plan, whichever
     of lower_bound and convex solved the program first; None where the joint program failed
     and the bound fell back to the relaxation alone (ecms then tracks the relaxation's plan)."""
-    from emsopt.errors import SolverError
     from emsopt.methods.convex import joint_plan
-    from emsopt.methods.convex import relaxation as rel
 
     first = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
     by_bound = joint_plan(first)
@@ -587,14 +591,7 @@ def test_joint_plan_is_convexs_plan_and_none_where_the_joint_program_failed(monk
     plan = emsopt.solve(other, "convex")
     assert np.array_equal(joint_plan(other).e_sc, plan.e_sc)
     assert np.array_equal(by_bound.e_sc, plan.e_sc)
-    solve = rel.Relaxation.solve
-
-    def failing(self, *args, **kwargs):
-        if self.joint:
-            raise SolverError("convex: solver CLARABEL returned status 'unbounded'")
-        return solve(self, *args, **kwargs)
-
-    monkeypatch.setattr(rel.Relaxation, "solve", failing)
+    _fail_joint_programs(monkeypatch)
     broken = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
     with pytest.warns(RuntimeWarning, match="joint envelope failed"):
         assert joint_plan(broken) is None
