@@ -1,5 +1,6 @@
-"""``convex`` (a package: majorants, band, envelope, relaxation, method): the full-horizon convex relaxation of the plant, its certified lower bound and
-its plan (architecture.md section 5; the mathematics and why the bound holds: ``formulations/convex.md``).
+"""``convex`` (a package: majorants, band, envelope, relaxation, method, blocks, grid_bound): the
+full-horizon convex relaxation of the plant, its certified lower bound and its plan
+(architecture.md section 5; the mathematics and why the bound holds: ``formulations/convex.md``).
 
 Variables per stage (scaled to 100 kW and 1 MJ so that long routes stay well conditioned): SC
 internal, terminal and bus-side (converter) power, friction brake power, battery chemical
@@ -26,12 +27,17 @@ Every plant trajectory (no worse than that plan, for the envelope) is feasible f
 relaxation with the same or a larger objective, so its optimum (less the solver's gap
 tolerance) is a lower bound on the optimum, hence on the simulated objective of every feasible
 policy. All constraints are vectorised over the stages (one cone per family).
+
+``grid_lower_bound`` (grid_bound.py) is a second certified bound, not convex: DP over cells of
+SC energy with the battery's cost through the converter bounded per cell pair, which sees the
+converter's light-load nonconvexity that every convex program time-shares away
+(formulations/convex.md section 9).
 """
 
 from __future__ import annotations
 
 from ..policies import EnergyTrackingPolicy  # noqa: F401
-from . import band, blocks, envelope, majorants, method, relaxation  # noqa: F401, E402
+from . import band, blocks, envelope, grid_bound, majorants, method, relaxation  # noqa: F401, E402
 from .band import (  # noqa: F401
     _chem_floor,
     _soc_grid_energy,
@@ -47,6 +53,7 @@ from .envelope import (  # noqa: F401
     ENVELOPE_OFFSET_W,
     joint_envelope,
 )
+from .grid_bound import GRID_BOUND_POINTS, grid_lower_bound  # noqa: F401
 from .majorants import (  # noqa: F401
     LINES_PER_RUN,
     _max_product,

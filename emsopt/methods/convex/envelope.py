@@ -27,26 +27,16 @@ def _shortfall(fs, xs, need_v, v, a, b0):
 
 
 @njit(cache=True)
-def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kappa, eps, out_a,
-                    out_b, start):  # fmt: skip
-    """One stage's lines (written from ``start``; returns the next free index) of a convex
-    minorant of F(x) = f(max(p_d - g(x), floor)) over the SC terminal power x, with
-    f(P) = 2 P / (1 + sqrt(1 - 4 kappa P)) the battery's chemical power for terminal power P
-    at the least R / Voc^2 of the stage's SoC band: the lower hull of F on the samples x plus
-    ``x_extra`` (the floor's kink, where the battery power is p_extra = floor, and the point
-    where it reaches p_cut, the most the battery can deliver), thinned to the hull's own lines
-    while every hull vertex stays within ``eps`` [W], lowered by what F can dip below a chord
-    between two samples: F'' = f'' g'^2 - f' g'' <= f''(P_left) max g'^2 + f'(P_left)
-    max(-g'', 0) =: M, so F >= chord - M h^2 / 8 (exact bounds: f' and f'' rise with P, P
-    falls with x; g' and g'' from converter_curvature). Samples where the battery would deliver
-    more than p_cut are left out (no plant trajectory goes there). Where M is large or infinite
-    (the battery's root at the range's end) F >= F(x_right) on the interval (F never rises with
-    x) bounds the shortfall instead."""
+def _stage_samples(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kappa, xs, fs, ps,
+                   need):  # fmt: skip
+    """The samples of one stage's F (see _stage_envelope) and how far F can dip below its chord
+    on each sample interval: fills xs, fs, ps (SC power, F, battery power before the floor) and
+    need (size n - 1: F >= chord - need_v on [xs_v, xs_v+1], np.inf where the curvature is
+    unbounded); returns n, the number of samples (those where the battery would deliver more
+    than p_cut are left out). xs, fs, ps need x.size + x_extra.size places. Used by the
+    envelope and by the grid bound (grid_bound.py)."""
     m = x.size
     ne = x_extra.size
-    xs = np.empty(m + ne)
-    fs = np.empty(m + ne)
-    ps = np.empty(m + ne)
     n = 0
     i = 0
     j = 0
@@ -66,26 +56,8 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
         fs[n] = _source_current(pb, 1.0, kappa)
         ps[n] = pi
         n += 1
-    if n == 0:  # no sample the battery can serve: no line (the problem's own check refuses it)
-        return start
-    # lower convex hull (monotone chain)
-    hull = np.empty(n, dtype=np.int64)
-    h = 0
-    for i in range(n):
-        while h >= 2:
-            i0, i1 = hull[h - 2], hull[h - 1]
-            if (fs[i1] - fs[i0]) * (xs[i] - xs[i0]) >= (fs[i] - fs[i0]) * (xs[i1] - xs[i0]):
-                h -= 1
-            else:
-                break
-        hull[h] = i
-        h += 1
-    if h == 1:  # a single feasible sample: a flat line through it
-        out_a[start] = 0.0
-        out_b[start] = fs[hull[0]] - ENVELOPE_OFFSET_W
-        return start + 1
     # how far F can lie below its chord on each sample interval
-    need = np.zeros(n - 1)
+    need[: max(n - 1, 0)] = 0.0
     n_le = 0  # how many samples x are <= xs[v] (searchsorted right), and < xs[v + 1] (left):
     n_lt = 0  # both only grow with v, as xs rises
     for v in range(n - 1):
@@ -110,6 +82,51 @@ def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kapp
         curv = 2.0 * kappa / d**1.5 * slope * slope + down / d**0.5
         hv = xs[v + 1] - xs[v]
         need[v] = curv * hv * hv / 8.0
+    return n
+
+
+@njit(cache=True)
+def _stage_envelope(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kappa, eps, out_a,
+                    out_b, start):  # fmt: skip
+    """One stage's lines (written from ``start``; returns the next free index) of a convex
+    minorant of F(x) = f(max(p_d - g(x), floor)) over the SC terminal power x, with
+    f(P) = 2 P / (1 + sqrt(1 - 4 kappa P)) the battery's chemical power for terminal power P
+    at the least R / Voc^2 of the stage's SoC band: the lower hull of F on the samples x plus
+    ``x_extra`` (the floor's kink, where the battery power is p_extra = floor, and the point
+    where it reaches p_cut, the most the battery can deliver), thinned to the hull's own lines
+    while every hull vertex stays within ``eps`` [W], lowered by what F can dip below a chord
+    between two samples: F'' = f'' g'^2 - f' g'' <= f''(P_left) max g'^2 + f'(P_left)
+    max(-g'', 0) =: M, so F >= chord - M h^2 / 8 (exact bounds: f' and f'' rise with P, P
+    falls with x; g' and g'' from converter_curvature). Samples where the battery would deliver
+    more than p_cut are left out (no plant trajectory goes there). Where M is large or infinite
+    (the battery's root at the range's end) F >= F(x_right) on the interval (F never rises with
+    x) bounds the shortfall instead."""
+    m = x.size
+    ne = x_extra.size
+    xs = np.empty(m + ne)
+    fs = np.empty(m + ne)
+    ps = np.empty(m + ne)
+    need = np.empty(max(m + ne - 1, 1))
+    n = _stage_samples(x, g, g2_down, g1, p_d, x_extra, p_extra, floor, p_cut, kappa, xs, fs, ps,
+                       need)  # fmt: skip
+    if n == 0:  # no sample the battery can serve: no line (the problem's own check refuses it)
+        return start
+    # lower convex hull (monotone chain)
+    hull = np.empty(n, dtype=np.int64)
+    h = 0
+    for i in range(n):
+        while h >= 2:
+            i0, i1 = hull[h - 2], hull[h - 1]
+            if (fs[i1] - fs[i0]) * (xs[i] - xs[i0]) >= (fs[i] - fs[i0]) * (xs[i1] - xs[i0]):
+                h -= 1
+            else:
+                break
+        hull[h] = i
+        h += 1
+    if h == 1:  # a single feasible sample: a flat line through it
+        out_a[start] = 0.0
+        out_b[start] = fs[hull[0]] - ENVELOPE_OFFSET_W
+        return start + 1
     # thin: keep a subset of the hull's segments whose maximum is within eps of the hull
     nseg = h - 1
     i = 0
@@ -246,6 +263,32 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
             keep = (rows >= k0) & (rows < k1)
             problem.cache[key] = (rows[keep], a[keep], b[keep])
             return problem.cache[key]
+    x, g, g2_down, g1, floor, stages_args = stage_arguments(problem, samples, upper_bound_J,
+                                                            coordinate, k0, k1)  # fmt: skip
+    per = x.size + 2
+    out_a = np.empty((k1 - k0) * per)
+    out_b = np.empty((k1 - k0) * per)
+    rows = np.empty((k1 - k0) * per, dtype=np.int64)
+    k = 0
+    for s_, (p_d, extra_x, extra_p, p_cut, kappa) in zip(range(k0, k1), stages_args):
+        k1_ = _stage_envelope(x, g, g2_down, g1, p_d, extra_x, extra_p, floor, p_cut, kappa,
+                              eps_w, out_a, out_b, k)  # fmt: skip
+        rows[k:k1_] = s_
+        k = k1_
+    out = (rows[:k], out_a[:k], out_b[:k])
+    problem.cache[key] = out
+    return out
+
+
+def stage_arguments(problem, samples: int, upper_bound_J: float = np.inf, coordinate: str = "sc",
+                    k0: int = 0, k1: int | None = None):  # fmt: skip
+    """What _stage_samples needs for stages k0 .. k1 - 1 (joint_envelope's docstring has the
+    model): (x, g, g2_down, g1, floor, per_stage) with the coordinate's samples x, the bus
+    power g there, the converter's curvature bounds per sample interval, the least battery
+    power of the window [W] and, per stage, (P_D, extra_x, extra_p, p_cut, kappa): the floor's
+    kink and the battery's limit as extra samples, the most the battery can deliver on the
+    stage's SoC band [W] and its least R / Voc^2 there [1/W]."""
+    k1 = problem.n if k1 is None else k1
     bat, st = problem.battery, problem.stages
     conv = problem.powertrain.converter
     p_bp, eta, rated = conv.kernel_args()
@@ -295,11 +338,7 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
         hp = np.maximum(np.abs(1.0 - 2.0 * a_sc * x[:-1]), np.abs(1.0 - 2.0 * a_sc * x[1:]))
         g2_down = g2_down * hp * hp + g1 * 2.0 * a_sc
         g1 = g1 * hp
-    per = x.size + 2
-    out_a = np.empty((k1 - k0) * per)
-    out_b = np.empty((k1 - k0) * per)
-    rows = np.empty((k1 - k0) * per, dtype=np.int64)
-    k = 0
+    per_stage = []
     for s_ in range(k0, k1):
         # F's kink where the battery reaches its floor, x = P_sc(P_D - floor), and the end of
         # what the battery can deliver on the band: min(its power limit, its root 1 / 4 kappa)
@@ -311,11 +350,6 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
         if to_coord is not None:
             extra_x = to_coord(extra_x)
         order = np.argsort(extra_x[keep])
-        k1 = _stage_envelope(x, g, g2_down, g1, st.P_D[s_], extra_x[keep][order],
-                             extra_p[keep][order], floor, p_cut, kappas[s_ - k0], eps_w, out_a,
-                             out_b, k)  # fmt: skip
-        rows[k:k1] = s_
-        k = k1
-    out = (rows[:k], out_a[:k], out_b[:k])
-    problem.cache[key] = out
-    return out
+        per_stage.append((st.P_D[s_], extra_x[keep][order], extra_p[keep][order], p_cut,
+                          kappas[s_ - k0]))  # fmt: skip
+    return x, g, g2_down, g1, floor, per_stage
