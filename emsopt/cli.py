@@ -234,7 +234,7 @@ def cmd_pareto(args):
 
 
 def cmd_family(args):
-    from .family import bound_counts, parse_seeds, run_family, summary
+    from .family import GRID_POINTS, bound_counts, parse_seeds, run_family, summary
 
     seeds = parse_seeds(args.seeds)
     methods = [x.strip() for x in args.methods.split(",") if x.strip()]
@@ -242,7 +242,8 @@ def cmd_family(args):
     df = run_family(seeds, methods, out=args.out, kind=args.kind, method_options=per,
                     scheduler=args.scheduler, workers=args.workers,
                     threads_per_worker=args.threads, bound=not args.no_bound,
-                    retry_failed=args.retry_failed)  # fmt: skip
+                    retry_failed=args.retry_failed,
+                    grid_points=GRID_POINTS if args.grid_bound is None else args.grid_bound)  # fmt: skip
     table = summary(df)
     print(f"family {args.kind}, {len(seeds)} seeds: gap to the certified bound over the ok rows")
     print(table.to_string(float_format=lambda v: f"{v:.4f}"))
@@ -629,6 +630,9 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--out", default="family.csv", metavar="FILE.csv",
                     help="the table, one row per seed and method; a rerun skips the rows already "
                     "in it (default family.csv)")  # fmt: skip
+    pf.add_argument("--grid-bound", type=int, default=None, metavar="POINTS",
+                    help="the bound is the larger of the convex one and the grid bound on this "
+                    "many SC energy points (default 801; 0: the convex bound alone)")  # fmt: skip
     _dask_arguments(pf, "row")
     pf.set_defaults(func=cmd_family)
     return parser

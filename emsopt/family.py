@@ -37,10 +37,14 @@ import math
 
 import numpy as np
 
+from ._validate import integer
 from .errors import InvalidParameterError
 from .limits import MAX_FAMILY_SEEDS, check_size
 
 FAMILY_VERSION = 1
+#: the grid bound's SC energy points in a family run (run_family, ``emsopt family``): the
+#: bound is the larger of the convex one and the grid bound (BENCHMARKS.md, family)
+GRID_POINTS = 801
 FAMILY_KINDS = ("mixed", "bus", "car")
 MAX_FAMILY_STAGES = 900
 MAX_SEED = 2**63 - 1
@@ -290,7 +294,14 @@ def parse_seeds(text: str) -> list[int]:
     return list(dict.fromkeys(seeds))
 
 
-def family_cells(seeds, methods, kind: str = "mixed", method_options=None, bound: bool = True):
+def family_cells(
+    seeds,
+    methods,
+    kind: str = "mixed",
+    method_options=None,
+    bound: bool = True,
+    grid_points: int = 0,
+):
     """The cells of a family run (one per seed and method), validated in the caller.
 
     Parameters
@@ -305,6 +316,9 @@ def family_cells(seeds, methods, kind: str = "mixed", method_options=None, bound
         Method -> options held fixed in every cell of that method.
     bound : bool, default True
         Whether the cells compute the bound (part of their identity).
+    grid_points : int, default 0
+        The grid bound's SC energy points (0: none; part of the cells' identity with the
+        bound).
 
     Returns
     -------
@@ -336,8 +350,18 @@ def family_cells(seeds, methods, kind: str = "mixed", method_options=None, bound
     for seed in seeds:
         seed = _check(seed, kind)
         for m in methods:
-            fp = json.dumps(["family", FAMILY_VERSION, kind, seed, m, sorted(resolved[m].items()),
-                             bool(bound)], sort_keys=True, default=str)  # fmt: skip
+            ident = [
+                "family",
+                FAMILY_VERSION,
+                kind,
+                seed,
+                m,
+                sorted(resolved[m].items()),
+                bool(bound),
+            ]
+            if bound and grid_points:
+                ident.append(["grid_points", int(grid_points)])
+            fp = json.dumps(ident, sort_keys=True, default=str)
             opts = tuple(sorted(method_options.get(m, {}).items()))
             cells.append(Cell(f"family:{kind}:{seed}", m, (("seed", seed),), opts, fp))
     return cells
@@ -345,7 +369,8 @@ def family_cells(seeds, methods, kind: str = "mixed", method_options=None, bound
 
 def run_family(seeds, methods, *, out, kind: str = "mixed", method_options=None,
                scheduler=None, workers: int = 2, threads_per_worker: int = 1, bound: bool = True,
-               retry_failed: bool = False, progress: bool = True):  # fmt: skip
+               retry_failed: bool = False, progress: bool = True,
+               grid_points: int = GRID_POINTS):  # fmt: skip
     """Run ``methods`` on the family's problems of ``seeds``.
 
     On Dask, like ``emsopt.sweep`` (a local cluster or ``scheduler``), one CSV row per seed
@@ -372,7 +397,10 @@ def run_family(seeds, methods, *, out, kind: str = "mixed", method_options=None,
     threads_per_worker : int, default 1
         Numba threads per cell.
     bound : bool, default True
-        Fill gap_pct with the convex relaxation's bound of each problem.
+        Fill gap_pct with the certified bound of each problem.
+    grid_points : int, default GRID_POINTS
+        The bound is the larger of the convex one and the grid bound on this many SC energy
+        points (convex.grid_lower_bound; 0: the convex one alone, 3 .. 100 001 otherwise).
     retry_failed : bool, default False
         Run again the cells whose earlier row records an error.
     progress : bool, default True
@@ -393,10 +421,16 @@ def run_family(seeds, methods, *, out, kind: str = "mixed", method_options=None,
     """
     from .sweep import run_cells
 
-    cells = family_cells(seeds, methods, kind, method_options, bound)
+    grid_points = integer("family: grid_points", grid_points, minimum=0, maximum=100_001)
+    if 0 < grid_points < 3:
+        raise InvalidParameterError(
+            f"family: grid_points must be 0 (no grid bound) or 3 to 100001, got {grid_points}"
+        )
+    cells = family_cells(seeds, methods, kind, method_options, bound, grid_points)
     return run_cells(cells, out=out, scheduler=scheduler, workers=workers,
                      threads_per_worker=threads_per_worker, bound=bound,
-                     retry_failed=retry_failed, progress=progress, label="family")  # fmt: skip
+                     retry_failed=retry_failed, progress=progress, label="family",
+                     grid_points=grid_points)  # fmt: skip
 
 
 def summary(rows):

@@ -41,6 +41,8 @@ class ProblemCache:
         "convex_lower_bound": "(solver, joint): the certified lower bound [J]",
         "convex_joint_energy": "(solver): the SC energy [J] of the default bound's program's "
                                "solution",
+        "convex_joint_dual": "(solver): that program's SC energy balance multipliers (J/J), "
+                             "the grid bound's potential (convex.joint_dual)",
         "convex_joint_plan": "(solver): that solution's plan run in the plant, a Result, or "
                              "None where the program failed (convex.joint_plan)",
         "convex_bound_status": "(solver, joint): the solver status of the bound's program",

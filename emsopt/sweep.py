@@ -212,7 +212,7 @@ def _is_method(name):
 _BOUNDS: dict = {}
 
 
-def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1) -> dict:
+def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1, grid_points: int = 0) -> dict:
     """Run one cell (in a worker): the row of the table.
 
     Never raises for an emsopt error or a solver failure: the row's ``error`` says what
@@ -226,6 +226,9 @@ def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1) -> dict:
         Compute the problem's bound (once per problem in this process) and the gap.
     numba_threads : int, default 1
         Numba threads for the cell.
+    grid_points : int, default 0
+        With the bound: also the grid bound on this many SC energy points, the larger bound
+        kept (:func:`problem_bound`).
 
     Returns
     -------
@@ -257,13 +260,16 @@ def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1) -> dict:
     lb = result.lower_bound_J
     if lb is not None:  # the relaxation's own bound (method convex)
         row["bound_status"] = result.info.get("status", "")
-    if bound and lb is None:
+    if bound and (lb is None or grid_points):
         key = (cell.scenario, cell.overrides)
         if key not in _BOUNDS:
-            _BOUNDS[key] = problem_bound(cell.scenario, cell.overrides, problem)
-        lb, row["bound_error"], row["bound_status"] = _BOUNDS[key]
-        if lb is not None:
+            _BOUNDS[key] = problem_bound(cell.scenario, cell.overrides, problem, grid_points)
+        other, error, status = _BOUNDS[key]
+        if other is not None and (lb is None or other > lb):  # the larger certified bound
+            lb, row["bound_status"] = other, status
             result.set_gap_reference(lb)
+        elif lb is None:
+            row["bound_error"], row["bound_status"] = error, status
     row.update({k: v for k, v in result.to_dict().items() if k != "method"})
     row["bound_J"] = lb
     row["cell_wall_s"] = time.perf_counter() - t0
@@ -309,8 +315,10 @@ def cell_problem(scenario: str, overrides: tuple):
     return load_scenario(scenario, dict(overrides)).problem()
 
 
-def problem_bound(scenario: str, overrides: tuple, problem=None) -> tuple:
-    """The convex relaxation's certified bound of one cell problem.
+def problem_bound(scenario: str, overrides: tuple, problem=None, grid_points: int = 0) -> tuple:
+    """The certified bound of one cell problem: the convex relaxation's, or with
+    ``grid_points`` the larger of it and the grid bound's (convex.grid_lower_bound on that many
+    SC energy points; problems with a wear weight keep the convex one).
 
     In a sweep it is a task of its own, once per problem, ahead of the cells. Never raises
     for an emsopt error or a solver failure: the error text says what happened.
@@ -323,26 +331,35 @@ def problem_bound(scenario: str, overrides: tuple, problem=None) -> tuple:
         The cell's scenario overrides.
     problem : PowerSplitProblem, optional
         The problem, where it is already built.
+    grid_points : int, default 0
+        0: the convex bound alone.
 
     Returns
     -------
     tuple
-        (bound [J] or None, error text, the bound program's solver status).
+        (bound [J] or None, error text, the convex program's solver status).
     """
     try:
         if problem is None:
             problem = cell_problem(scenario, overrides)
-        from .methods.convex import bound_status, lower_bound
+        from .methods.convex import bound_status, grid_lower_bound, lower_bound
 
-        return lower_bound(problem), "", bound_status(problem) or ""
+        lb = lower_bound(problem)
+        if grid_points and problem.wear_weight_j_per_pct == 0.0:
+            lb = max(lb, grid_lower_bound(problem, points=int(grid_points)))
+        return lb, "", bound_status(problem) or ""
     except (EmsoptError, ArithmeticError, ValueError, RuntimeError, MemoryError) as exc:
         return None, _error_text(exc), ""
 
 
 def _with_bound(row: dict, bound: tuple) -> dict:
-    """A cell's row (run without the bound) completed with its problem's bound and gap."""
+    """A cell's row (run without the bound) completed with its problem's bound and gap; a row
+    with a bound of its own (method convex) keeps the larger of the two."""
     from .result import gap_pct
 
+    own = row.get("bound_J")
+    if own is not None and (bound[0] is None or own >= bound[0]):
+        return row  # the relaxation's own bound (method convex), no smaller than the problem's
     row["bound_J"], row["bound_error"], row["bound_status"] = bound
     row["gap_pct"] = gap_pct(row.get("objective_J"), bound[0])
     return row
@@ -634,7 +651,7 @@ def sweep(scenarios, methods, parameters=None, *, out, method_options=None, sche
 
 def run_cells(cells, *, out, scheduler=None, workers: int = 2, threads_per_worker: int = 1,
               bound: bool = True, retry_failed: bool = False, progress: bool = True,
-              label: str = "sweep"):  # fmt: skip
+              label: str = "sweep", grid_points: int = 0):  # fmt: skip
     """Run cells on Dask into the table ``out`` (resumable; see the module doc).
 
     ``sweep`` and ``emsopt.family`` call it with their own cells.
@@ -659,6 +676,9 @@ def run_cells(cells, *, out, scheduler=None, workers: int = 2, threads_per_worke
         A progress bar on stderr.
     label : str, default "sweep"
         The run's name in messages and the progress bar.
+    grid_points : int, default 0
+        With the bound: the grid bound too, on this many SC energy points (0: none; see
+        :func:`problem_bound`).
 
     Returns
     -------
@@ -689,7 +709,8 @@ def run_cells(cells, *, out, scheduler=None, workers: int = 2, threads_per_worke
                   f"{table.path}, {len(todo)} to run", file=sys.stderr)  # fmt: skip
         if todo:
             _run_on_dask(todo, table, scheduler, int(workers), int(threads_per_worker), bound,
-                         _Progress(len(todo), len(cells) - len(todo), progress, label))  # fmt: skip
+                         _Progress(len(todo), len(cells) - len(todo), progress, label),
+                         int(grid_points))  # fmt: skip
     df = pd.read_csv(table.path, dtype={"cell_id": str, "error": str, "worker": str})
     df["error"] = df["error"].fillna("")
     df = df.drop_duplicates("cell_id", keep="last")
@@ -697,21 +718,22 @@ def run_cells(cells, *, out, scheduler=None, workers: int = 2, threads_per_worke
     return df.set_index("cell_id").reindex(ids).reset_index()
 
 
-def _run_on_dask(cells, table, scheduler, workers, threads, bound, bar):
+def _run_on_dask(cells, table, scheduler, workers, threads, bound, bar, grid_points=0):
     from dask.distributed import as_completed
 
     from .cluster import dask_client
 
     with dask_client(scheduler, workers, "sweep") as client:
-        _run_cells(client, as_completed, cells, table, threads, bound, bar)
+        _run_cells(client, as_completed, cells, table, threads, bound, bar, grid_points)
 
 
-def _run_cells(client, as_completed, cells, table, threads, bound, bar):
+def _run_cells(client, as_completed, cells, table, threads, bound, bar, grid_points=0):
     # each problem's bound once, as a task of its own ahead of the cells (a worker that
     # computed it per cell would repeat it on every worker its cells land on); a cell's
     # row waits for its problem's bound only if it finishes first
     keys = dict.fromkeys((c.scenario, c.overrides) for c in cells) if bound else {}
-    bounds_of = {client.submit(problem_bound, *k, priority=10, pure=False): k for k in keys}
+    bounds_of = {client.submit(problem_bound, *k, None, grid_points, priority=10, pure=False): k
+                 for k in keys}  # fmt: skip
     futures = {client.submit(run_cell, c, False, threads, key=f"cell-{c.cell_id}"): c
                for c in cells}  # fmt: skip
     known, waiting = {}, {k: [] for k in keys}
@@ -738,7 +760,8 @@ def _run_cells(client, as_completed, cells, table, threads, bound, bar):
                    **cell.parameters(), "status": "error",
                    "error": WORKER_FAILURE + _error_text(exc)}  # fmt: skip
         key = (cell.scenario, cell.overrides)
-        if not bound or row.get("error") or row.get("bound_J") is not None:
+        if not bound or row.get("error") or (row.get("bound_J") is not None
+                                             and not grid_points):  # fmt: skip
             finish(row)  # no bound wanted, a failed cell, or the relaxation's own bound
         elif key in known:
             finish(_with_bound(row, known[key]))

@@ -98,3 +98,21 @@ def test_the_grid_bound_refuses_what_it_cannot_bound(monkeypatch):
     grid_lower_bound(problem, points=101)  # 100 cells: at the limit
     with pytest.raises(EmsoptError, match="GRID_BOUND_MAX_CELLS"):
         grid_lower_bound(problem, points=102)
+
+
+def test_a_family_run_takes_the_larger_bound_and_refuses_bad_points(tmp_path):
+    """problem_bound with the grid keeps the larger of the two certified bounds; run_family
+    refuses grid points it cannot use, naming the field."""
+    import emsopt
+    from emsopt.family import run_family
+    from emsopt.sweep import problem_bound
+
+    seed = 13  # bus, free end: the grid bound is above the convex one (BENCHMARKS.md, family)
+    name = f"family:mixed:{seed}"
+    alone = problem_bound(name, ())
+    both = problem_bound(name, (), grid_points=801)
+    grid = grid_lower_bound(random_problem(seed), points=801)
+    assert alone[0] < grid and both[0] == max(alone[0], grid) and both[2] == alone[2]
+    for bad in (1, -1, 2.5, 200_000):
+        with pytest.raises(emsopt.InvalidParameterError, match="grid_points"):
+            run_family([seed], ["dp"], out=tmp_path / "f.csv", grid_points=bad, progress=False)

@@ -134,16 +134,43 @@ def _interval_min(a, b, xa, xb, v, r, xs, fs, need, n, c_i, v2, dt, sigma):
 
 
 @njit(cache=True)
+def _part_min(a, b, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma):
+    """_interval_min over SC internal power [a, b] (np.inf where empty), its terminal powers
+    clipped to the samples' range (beyond it no plant decision is feasible)."""
+    if a > b:
+        return np.inf
+    xa = a - r_sc * a * a / (v * v)
+    xb = b - r_sc * b * b / (v * v)
+    if xb < xs[0] or xa > xs[n - 1]:
+        return np.inf
+    if xa < xs[0]:
+        xa = xs[0]
+        a = _internal(xa, v, r_sc)
+    if xb > xs[n - 1]:
+        xb = xs[n - 1]
+        b = _internal(xb, v, r_sc)
+    return _interval_min(a, b, xa, xb, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma)
+
+
+@njit(cache=True)
 def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, r_sc, i_max, e,
                mids, w_next, wp_next, s_next):  # fmt: skip
     """The bound on the shifted cost from SC energy in [lo_i, hi_i] at a stage's start: the
-    least over the next stage's cells j of the pair's stage bound plus w_next[j]."""
+    least over the next stage's cells j of the pair's stage bound plus w_next[j].
+
+    The pair's shift is phi_k+1(E') - phi_k(E) = base + ds E - s' dt xi (E' = E - xi dt, ds
+    = s' - s, s and s' the two cells' slopes); the least ds E over the start energies that
+    the move xi allows (E in the cell and E - xi dt in cell j) is a hinge in xi, so each pair
+    is bounded on the two sides of the hinge's kink."""
     v = (2.0 * hi_i / cap) ** 0.5  # the cell's highest voltage: the least SC loss
     xi_lo = -v * i_max
     xi_hi = min(v * i_max, v * v / (2.0 * r_sc))
-    x_min, x_max = xs[0], xs[n - 1]
     best = np.inf
-    for j in range(mids.size):
+    # the cells a move within [xi_lo, xi_hi] can reach (uniform cells; the exact test below)
+    h = e[1] - e[0]
+    j0 = max(int(np.floor((lo_i - xi_hi * dt - e[0]) / h)) - 1, 0)
+    j1 = min(int(np.ceil((hi_i - xi_lo * dt - e[0]) / h)) + 1, mids.size)
+    for j in range(j0, j1):
         wn = w_next[j]
         if wn == np.inf:
             continue
@@ -151,21 +178,21 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
         b = min((hi_i - e[j]) / dt, xi_hi)
         if a > b:
             continue
-        xa = a - r_sc * a * a / (v * v)
-        xb = b - r_sc * b * b / (v * v)
-        if xb < x_min or xa > x_max:
-            continue
-        if xa < x_min:
-            xa = x_min
-            a = _internal(xa, v, r_sc)
-        if xb > x_max:
-            xb = x_max
-            b = _internal(xb, v, r_sc)
-        ds = s_next[j] - s_i
-        const = (wn + wp_next[j] - s_next[j] * mids[j] - wp_i + s_i * mid_i
-                 + (ds * lo_i if ds >= 0.0 else ds * hi_i))  # fmt: skip
+        base = wn + wp_next[j] - s_next[j] * mids[j] - wp_i + s_i * mid_i
         sigma = -s_next[j] * dt
-        val = const + _interval_min(a, b, xa, xb, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma)
+        ds = s_next[j] - s_i
+        if ds >= 0.0:  # least E: max(lo_i, lo_j + xi dt), the kink at xi = (lo_i - lo_j) / dt
+            kink = (lo_i - e[j]) / dt
+            low = _part_min(a, min(b, kink), v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma)
+            high = _part_min(max(a, kink), b, v, r_sc, xs, fs, need, n, c_i, v2, dt,
+                             sigma + ds * dt) - ds * dt * kink  # fmt: skip
+            val = base + ds * lo_i + min(low, high)
+        else:  # the largest E: min(hi_i, hi_j + xi dt), the kink at (hi_i - hi_j) / dt
+            kink = (hi_i - e[j + 1]) / dt
+            low = _part_min(a, min(b, kink), v, r_sc, xs, fs, need, n, c_i, v2, dt,
+                            sigma + ds * dt) - ds * dt * kink  # fmt: skip
+            high = _part_min(max(a, kink), b, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma)
+            val = base + ds * hi_i + min(low, high)
         if val < best:
             best = val
     return best
@@ -213,6 +240,21 @@ def _slopes(phi, mids):
     return np.where(cnt > 0, num / np.maximum(cnt, 1.0), 0.0)
 
 
+def _multipliers(problem):
+    """|multiplier| (J/J) of the SC energy balance per stage: the default bound's program's
+    (convex.joint_dual), else the relaxation alone's; None where neither solved."""
+    from .relaxation import joint_dual, sc_dual, sc_dual_profile
+
+    try:
+        lam = joint_dual(problem)
+        if lam is not None:
+            return np.abs(lam)
+        profile, mean = sc_dual_profile(problem), sc_dual(problem)
+    except EmsoptError:  # the programs failed or proved infeasibility: no potential
+        return None
+    return None if profile is None else np.asarray(profile, dtype=float) * mean
+
+
 def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GRID_BOUND_SAMPLES,
                      passes: int = GRID_BOUND_PASSES, upper_bound_J: float | None = None):  # fmt: skip
     """A certified lower bound [J] on the objective of every feasible policy by DP over cells
@@ -244,7 +286,7 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
         A wear weight, an argument out of range, or stages x cells above
         GRID_BOUND_MAX_CELLS.
     """
-    from .relaxation import plan_upper_bound, sc_dual, sc_dual_profile
+    from .relaxation import plan_upper_bound
 
     if problem.wear_weight_j_per_pct > 0.0:
         raise EmsoptError("grid_lower_bound: wear_weight_j_per_pct must be 0 (the wear's "
@@ -292,12 +334,8 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
     w = np.empty((n_st + 1, cells))
     # the first pass's potential: -|multiplier| of the relaxation alone's SC energy balance
     # that defines E_k, times E (the marginal value of SC energy along the route)
-    try:
-        profile, mean = sc_dual_profile(problem), sc_dual(problem)
-    except EmsoptError:  # the relaxation alone failed or proved infeasibility: no potential
-        profile, mean = None, None
-    if profile is not None:
-        lam = np.asarray(profile, dtype=float) * mean
+    lam = _multipliers(problem)
+    if lam is not None:
         idx = np.clip(np.arange(n_st + 1) - 1, 0, lam.size - 1)
         s[1:n_st] = -lam[idx[1:n_st], None]
         wp[1:n_st] = s[1:n_st] * mids[None, :]

@@ -540,9 +540,13 @@ def lower_bound(problem, solver: str = "CLARABEL", joint: bool = True) -> float:
 
 def _remember_joint_plan(problem, relax, solver: str) -> None:
     """Keep the SC energy [J] of the joint program's solution (the default bound's program,
-    the plan of ``convex``): joint_plan's reference. The same program whoever solves it."""
+    the plan of ``convex``): joint_plan's reference; and its SC energy balance's multipliers
+    (J/J), the grid bound's potential (joint_dual). The same program whoever solves it."""
     if relax.joint:
         problem.cache[("convex_joint_energy", solver)] = relax.e.value * E0
+        dual = relax.balance.dual_value
+        if dual is not None and np.all(np.isfinite(dual)):
+            problem.cache[("convex_joint_dual", solver)] = np.asarray(dual, dtype=float).copy()
 
 
 def joint_plan(problem, solver: str = "CLARABEL"):
@@ -596,6 +600,15 @@ def relaxation_plan(problem, solver: str = "CLARABEL"):
         _remember_dual(problem, relax)
         problem.cache[key] = simulate(problem, _tracking_plan(problem, relax), method="convex")
     return problem.cache[key]
+
+
+def joint_dual(problem, solver: str = "CLARABEL") -> np.ndarray | None:
+    """The multipliers (J/J, one per stage) of the SC energy balance in the default bound's
+    program, solving it here unless a call already did (cached with the bound); None where it
+    failed or gave no finite multipliers. grid_lower_bound's potential: the marginal value of
+    SC energy along the route."""
+    lower_bound(problem, solver)
+    return problem.cache.get(("convex_joint_dual", solver))
 
 
 def _first_point(problem, solver: str = "CLARABEL"):
