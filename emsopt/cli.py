@@ -209,7 +209,7 @@ def cmd_pareto(args):
                                                            baselines, per)  # fmt: skip
     print(problem.describe())
     front = pareto(problem, methods, weights, baselines=baselines, progress=_progress,
-                   joint_bound=not args.plain_bound, **per)  # fmt: skip
+                   joint_bound=not args.plain_bound, grid_points=args.grid_bound, **per)  # fmt: skip
     print(front.format_table())
     bad = front.violations()
     written = []
@@ -541,6 +541,10 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--plain-bound", action="store_true",
                     help="the bound of the relaxation alone at each weight (faster on long "
                     "routes, looser, still certified)")  # fmt: skip
+    pp.add_argument("--grid-bound", type=int, default=0, metavar="POINTS",
+                    help="the bound at each weight is the larger of the convex one and the grid "
+                    "bound on this many SC energy points (e.g. 801; sees the wear's "
+                    "nonconvexity; default 0: the convex bound alone)")  # fmt: skip
     pp.add_argument("--csv", help="write the points (and the bound at each weight) as CSV")
     pp.add_argument("--plot", help="write the figure (PNG, SVG, PDF)")
     pp.add_argument("--report", metavar="FILE.html", help="write a self-contained HTML report")

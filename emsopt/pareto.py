@@ -298,7 +298,7 @@ def check_arguments(problem, methods=None, weights=None, baselines=BASELINES,
 
 
 def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress=None,
-           joint_bound=True, **per_method_options) -> Pareto:  # fmt: skip
+           joint_bound=True, grid_points=0, **per_method_options) -> Pareto:  # fmt: skip
     """Every method at several wear weights, with the certified frontier (module doc).
 
     Parameters
@@ -318,6 +318,13 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
         The bound with the joint envelope (the tightest, the default of
         ``methods.convex.lower_bound``); False: the relaxation alone, a few times faster on
         long routes and looser (still certified).
+    grid_points : int, default 0
+        With a number of SC energy points (3 to 100 001), LB(w) is the larger of the convex
+        bound and the grid bound on that many points (``methods.convex.grid_lower_bound``,
+        formulations/convex.md 6a), which sees the wear's nonconvexity in the current that the
+        convex bound cannot: on bus-sort2 at 100 times the economic weight dp is 8.1 % above
+        the convex bound and 0.94 % above the grid bound on 801 points (a few seconds a
+        weight there, longer on long routes). 0: the convex bound alone.
     **per_method_options : dict
         Method name -> its options dict, e.g. ``dp={"grid_points": 2001}``.
 
@@ -336,9 +343,16 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
     """
     import pandas as pd
 
+    from ._validate import integer
     from .ageing import economic_wear_weight
-    from .methods.convex import lower_bound
+    from .methods.convex import grid_lower_bound, lower_bound
     from .solve import solve
+
+    grid_points = integer("pareto: grid_points", grid_points, minimum=0, maximum=100_001)
+    if 0 < grid_points < 3:
+        raise InvalidParameterError(
+            f"pareto: grid_points must be 0 (no grid bound) or 3 to 100001, got {grid_points}"
+        )
 
     problem, methods, weights, baselines = check_arguments(problem, methods, weights, baselines,
                                                            per_method_options)  # fmt: skip
@@ -371,6 +385,8 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
         pw = base if w == 0 else dataclasses.replace(problem, wear_weight_j_per_pct=w)
         try:
             lb = lower_bound(pw, joint=bool(joint_bound))
+            if grid_points:
+                lb = max(lb, grid_lower_bound(pw, points=grid_points))
         except Exception as exc:  # the frontier keeps the other weights' lines
             import warnings
 

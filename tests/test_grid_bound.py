@@ -16,6 +16,9 @@ from emsopt.methods.convex.grid_bound import (
     GRID_BOUND_MAX_CELLS,
     _g_hat,
     _interval_min,
+    _linear_cost,
+    _wear_cost_minorant,
+    _wear_piece_min,
     grid_lower_bound,
 )
 
@@ -46,10 +49,60 @@ def test_the_kernel_bounds_the_dense_minimum_and_nearly_reaches_it(seed):
     lo_x, hi_x = np.sort(rng.uniform(xs[0], xs[-1], 2))
     a = v * 2 * lo_x / (v + np.sqrt(v * v - 4 * r * lo_x))
     b = v * 2 * hi_x / (v + np.sqrt(v * v - 4 * r * hi_x))
-    bound = _interval_min(a, b, lo_x, hi_x, v, r, xs, fs, need, xs.size, c_i, v2, dt, sigma)
+    none = np.zeros(0)
+    bound = _interval_min(a, b, lo_x, hi_x, v, r, xs, fs, need, xs.size, c_i, v2, dt, sigma, none,
+                          none)  # fmt: skip
     dense = _dense(a, b, v, r, xs, fs, need, c_i, v2, dt, sigma).min()
     assert bound <= dense + 1e-9 * abs(dense)
     assert bound >= dense - 1e-3 * abs(dense)  # the tangents' crossing is close
+
+
+def _worn(seed, factor):
+    from emsopt.ageing import economic_wear_weight
+
+    base = random_problem(seed)
+    return dataclasses.replace(
+        base, wear_weight_j_per_pct=factor * economic_wear_weight(base.battery)
+    )
+
+
+@pytest.mark.parametrize("factor", [1.0, 100.0])
+def test_the_wear_cost_minorant_lies_below_the_least_cost_from_the_right(factor):
+    """L(q) <= min over q' >= q of q' + c_I q'^2 / Voc^2 + w K_w f(|q'| / (Voc Q)), the
+    published model's f, on a dense grid of chemical powers, and within 1 % of it (and 1e-4
+    of its range: the chords' allowance)."""
+    problem = dataclasses.replace(_worn(SEEDS[0], factor), current_weight=0.01)
+    bat = problem.battery
+    life = bat.cycle_life
+    v = np.array([bat.ocv(bat.soc_max)])
+    qg, lg = _wear_cost_minorant(problem, v, 401)
+    q = np.linspace(qg[0, 0], qg[0, -1], 200_001)
+    c = np.abs(q) / (v[0] * bat.capacity_ah)
+    wk = problem.wear_weight_j_per_pct * life.wear_rate_coefficient()
+    cost = q + 0.01 * q * q / v[0] ** 2 + wk * c * life.severity(c)
+    least = np.minimum.accumulate(cost[::-1])[::-1]
+    low = np.array([_linear_cost(x, qg[0], lg[0]) for x in q[::50]])
+    assert np.all(low <= least[::50] + 1e-9 * np.abs(least[::50]))
+    assert np.all(low >= least[::50] - 1e-2 * np.abs(least[::50]) - 1e-4 * np.max(np.abs(least)))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_wear_kernel_bounds_the_dense_minimum(seed):
+    rng = np.random.default_rng([seed, 16])
+    v, r, dt = rng.uniform(200, 400), rng.uniform(0.01, 0.1), rng.uniform(0.5, 4)
+    qg = np.sort(rng.uniform(-2e5, 2e5, 30))
+    lg = np.maximum.accumulate(np.cumsum(rng.uniform(0, 1, 30)) * 1e4 - 1e5)  # nondecreasing
+    f0, slope = rng.uniform(-5e4, 5e4), -rng.uniform(0.8, 1.5)
+    pa, pb = np.sort(rng.uniform(-1e5, 1e5, 2))
+    ia = v * 2 * pa / (v + np.sqrt(v * v - 4 * r * pa))
+    ib = v * 2 * pb / (v + np.sqrt(v * v - 4 * r * pb))
+    sigma = rng.uniform(0.2, 3.0) * dt
+    bound = _wear_piece_min(ia, ib, pa, pb, v, r, f0, slope, qg, lg, dt, sigma)
+    xi = np.linspace(ia, ib, 20001)
+    x = xi - r * xi * xi / (v * v)
+    dense = np.array([_linear_cost(f0 + slope * t, qg, lg) for t in x]) * dt + sigma * xi
+    assert bound <= dense.min() + 1e-9 * abs(dense.min())
+    assert bound >= dense.min() - 1e-3 * abs(dense.min())
 
 
 # the first 20 problems of the family subset without a wear weight (all of them: w = 0)
@@ -83,13 +136,29 @@ def test_the_grid_bound_is_tighter_than_the_convex_one_where_the_converter_time_
     assert fine <= dp.objective_J
 
 
+@pytest.mark.parametrize("seed", SEEDS[:10])
+def test_the_grid_bound_holds_with_the_battery_wear_on_the_family(seed):
+    """With the wear at 1, 10 or 100 times the economic weight (drawn per seed): the grid bound
+    below dp, convex and random plans."""
+    rng = np.random.default_rng([seed, 16])
+    problem = _worn(seed, float(rng.choice([1.0, 10.0, 100.0])))
+    results = {m: _run(problem, m) for m in ("dp", "convex", "battery_only")}
+    feasible = _with_random_plans(problem, results, rng, (0.05, 0.3))
+    try:
+        convex = lower_bound(problem)
+    except InfeasibleProblemError:
+        assert not feasible
+        return
+    bound = grid_lower_bound(problem, points=201)
+    for m, r in feasible.items():
+        assert bound <= r.objective_J + 1e-9 * abs(r.objective_J), (m, bound, r.objective_J)
+    assert np.isfinite(convex)
+
+
 def test_the_grid_bound_refuses_what_it_cannot_bound(monkeypatch):
     from emsopt.methods.convex import grid_bound
 
     problem = random_problem(SEEDS[0])
-    worn = dataclasses.replace(problem, wear_weight_j_per_pct=1e9)
-    with pytest.raises(EmsoptError, match="wear_weight_j_per_pct"):
-        grid_lower_bound(worn)
     for name, bad in (("points", 2), ("samples", 10**6), ("passes", 0), ("points", 3.5)):
         with pytest.raises(EmsoptError, match=name):
             grid_lower_bound(problem, **{name: bad})

@@ -118,6 +118,27 @@ def test_bad_arguments_are_refused_before_anything_runs():
         emsopt.pareto(problem, "dp")
     with pytest.raises(emsopt.InvalidParameterError, match="no method"):
         emsopt.pareto(problem, [], baselines=())
+    for bad in (1, -3, 0.5):
+        with pytest.raises(emsopt.InvalidParameterError, match="grid_points"):
+            emsopt.pareto(problem, ["dp"], grid_points=bad)
+
+
+def test_the_grid_bound_raises_the_frontier_and_keeps_it_below_every_point():
+    """With the grid bound (formulations/convex.md 6a) LB(w) is at least the convex one at
+    every weight, far above it where the wear weighs (its nonconvexity), and still no point
+    lies below the frontier."""
+    scenario = emsopt.load_scenario("bus-sort2")
+    weights = ["0", "10x"]
+    plain = emsopt.pareto(scenario, ["dp", "convex"], weights, dp={"grid_points": 401},
+                          baselines=("battery_only",))  # fmt: skip
+    grid = emsopt.pareto(scenario, ["dp", "convex"], weights, dp={"grid_points": 401},
+                         baselines=("battery_only",), grid_points=401)  # fmt: skip
+    assert np.all(grid.bounds_J >= plain.bounds_J)
+    # at 10 times the economic weight dp is 6.8 % above the convex bound, under 1 % above this
+    dp = grid.points[(grid.points["method"] == "dp")].sort_values("weight_j_per_pct")
+    gap = (dp["objective_J"].iloc[-1] - grid.bounds_J[-1]) / grid.bounds_J[-1]
+    assert gap < 0.01 < (dp["objective_J"].iloc[-1] - plain.bounds_J[-1]) / plain.bounds_J[-1]
+    _check_front(grid)
 
 
 def test_the_problems_own_weight_is_ignored_and_the_baselines_run_once(monkeypatch):

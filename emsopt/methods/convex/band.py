@@ -218,7 +218,8 @@ def chemical_energy_bounds(problem, upper_bound_J: float = np.inf):
     (arrays of length N), for every feasible plant trajectory whose objective is at most
     upper_bound_J: the SC gives the bus at most E_0 - E_lo before stage k and takes at most
     E_up - E_term after it, P_chem >= P_B and the loss is at least kappa z^2 / T
-    (_chem_floor), and z_N <= J (z_up is +inf where upper_bound_J is). soc_band's pin
+    (_chem_floor), and z_N <= J less the least current penalty and wear that so much chemical
+    energy costs (_stress_floor; z_up is +inf where upper_bound_J is). soc_band's pin
     (formulations/convex.md 2c); also the start of a block of the decomposed bound (3b)."""
     bat, st, sc = problem.battery, problem.stages, problem.supercapacitor
     n = st.n
@@ -232,8 +233,53 @@ def chemical_energy_bounds(problem, upper_bound_J: float = np.inf):
     z_up = np.full(n, np.inf)
     if np.isfinite(upper_bound_J):
         tail = _chem_floor(w_d[n] - w_d[:n] - (e_up - e_t), t[n] - t[:n], kappa)
-        z_up = upper_bound_J - tail
+        stress = _stress_floor(problem)
+        if stress is None:
+            z_up = upper_bound_J - tail
+        else:
+            # z_k + S(z_k, t_k) + tail + S(tail, T - t_k) <= J <= upper_bound_J, S rising in z
+            room = upper_bound_J - tail - stress(tail, t[n] - t[:n])
+            lo_z, hi_z = np.minimum(room, 0.0), np.maximum(room, 0.0)
+            for _ in range(80):  # bisection for the largest z with z + S(z, t_k) <= room
+                mid = 0.5 * (lo_z + hi_z)
+                ok = mid + stress(mid, t[:n]) <= room
+                lo_z, hi_z = np.where(ok, mid, lo_z), np.where(ok, hi_z, mid)
+            z_up = hi_z
     return z_lo, z_up
+
+
+def _stress_floor(problem):
+    """S(z, T): a lower bound [J] on c_I sum I_B^2 dt + w wear over a span of duration T [s]
+    whose battery draws chemical energy z [J] (0 for z <= 0), as a function of arrays z and T;
+    None where the problem has neither term. |I_B| >= |P_chem| / Voc_max, so the span's charge
+    is at least z / Voc_max: Cauchy-Schwarz gives sum I^2 dt >= (z / Voc_max)^2 / T, and
+    Jensen on the wear's convex, nondecreasing minorant f_hat (ageing.wear_rate_minorant)
+    sum dt f(c) >= T f_hat(z / (Voc_max Q T)). Rises with z."""
+    from ...ageing import wear_rate_minorant
+
+    c_i, w = float(problem.current_weight), float(problem.wear_weight_j_per_pct)
+    if c_i <= 0.0 and w <= 0.0:
+        return None
+    bat = problem.battery
+    _, voc_max = battery_kappa(bat, bat.soc_min, bat.soc_max)
+    q_ah = bat.capacity_ah
+    if w > 0.0:
+        life = bat.cycle_life
+        c_max = max(bat.max_discharge_current_a, bat.max_charge_current_a) / q_ah
+        alpha, beta = wear_rate_minorant(life, c_max)
+        k_w = w * life.wear_rate_coefficient()
+
+    def stress(z, dur):
+        z = np.maximum(np.asarray(z, dtype=float), 0.0)
+        dur = np.maximum(np.asarray(dur, dtype=float), 1e-12)
+        out = c_i * (z / voc_max) ** 2 / dur
+        if w > 0.0:
+            c = z / (voc_max * q_ah * dur)  # the mean C-rate [1/h]: mean current / Q
+            f_hat = np.max(alpha[:, None] * np.atleast_1d(c)[None, :] + beta[:, None], axis=0)
+            out = out + k_w * dur * np.maximum(f_hat.reshape(np.shape(c)), 0.0)
+        return out
+
+    return stress
 
 
 def terminal_energy(problem) -> float:

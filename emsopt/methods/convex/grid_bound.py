@@ -1,6 +1,6 @@
 """A certified lower bound by dynamic programming over cells of SC energy, which sees what a
 convex program cannot: the per-stage nonconvexity of the converter at light load
-(formulations/convex.md section 9).
+(formulations/convex.md section 6a).
 
 The SC energy window is cut into cells. For a stage and a pair of cells (the SC energy at the
 stage's start in one, at its end in the other) the cost of the stage is bounded below over
@@ -15,11 +15,11 @@ passes through one cell a stage, and pays at least the pair's bound at every sta
 A cell pair leaves the SC energy's move within the pair free, a first-order slack per stage
 that the DP would add up along the route. The costs are therefore shifted by a potential
 phi_k(E) (any function: sum_k [c_k + phi_k+1(E_k+1) - phi_k(E_k)] = J + phi_N(E_N) -
-phi_0(E_0), so the bound holds for every phi), linear on each cell. The first pass takes
-phi = 0; each further pass takes the value function the previous pass found, whose slope is
-the marginal value of SC energy, so that what a move within a cell pair changes in the stage's
-cost is paid back by the potential to first order. Every pass gives a bound; the largest is
-returned.
+phi_0(E_0), so the bound holds for every phi), linear on each cell: the first pass takes
+-|lambda_k| E with lambda_k the default bound program's multiplier of the SC energy balance
+(the marginal value of SC energy), so that what a move within a cell pair changes in the
+stage's cost is paid back by the potential to first order; each further pass takes the value
+function the previous pass found. Every pass gives a bound; the largest is returned.
 """
 
 from __future__ import annotations
@@ -37,6 +37,8 @@ GRID_BOUND_POINTS = 401
 GRID_BOUND_SAMPLES = 201
 #: passes (the first with no potential, each further one with the previous pass's values)
 GRID_BOUND_PASSES = 1
+#: C-rates of the wear's cost minorant (with a wear weight; the fitted C-rates added)
+GRID_BOUND_WEAR_SAMPLES = 401
 #: the largest stages x cells the bound builds (three float arrays of that size)
 GRID_BOUND_MAX_CELLS = 20_000_000
 #: every stage's bound is lowered by this much power [W] times its duration (rounding)
@@ -97,18 +99,84 @@ def _piece_line(xs, fs, need, w):
 
 
 @njit(cache=True)
-def _interval_min(a, b, xa, xb, v, r, xs, fs, need, n, c_i, v2, dt, sigma):
+def _wear_piece_min(ia, ib, pa, pb, v, r, f0, slope, qg, lg, dt, sigma):
+    """A lower bound on min over xi in [ia, ib] (terminal power pa .. pb) of
+    L(f0 + slope term(xi)) dt + sigma xi with L the stage's piecewise-linear, nondecreasing
+    minorant of the cost per second as a function of the chemical power (qg, lg: its
+    breakpoints and values; constant below the first, the last piece extended above): the
+    interval is cut where the chemical power crosses a breakpoint, and on each part L is
+    linear with a slope >= 0, so the function is convex there (tangents, as _interval_min)."""
+    nq = qg.size
+    if slope == 0.0 or pb <= pa:
+        q = f0 + slope * pa
+        return _linear_cost(q, qg, lg) * dt + min(sigma * ia, sigma * ib)
+    best = np.inf
+    q_hi = f0 + slope * pa  # the chemical power falls as the terminal power rises
+    q_lo = f0 + slope * pb
+    if q_hi <= qg[0]:  # below the first breakpoint: L is constant
+        return lg[0] * dt + min(sigma * ia, sigma * ib)
+    m = _piece_at(qg, nq, max(q_hi, qg[0]))
+    while True:
+        lo_q = qg[m] if m > 0 else -np.inf
+        # the part of [pa, pb] where the chemical power lies in piece m
+        xa_m = pa if q_hi <= qg[m + 1] or m == nq - 2 else (qg[m + 1] - f0) / slope
+        xb_m = pb if q_lo >= lo_q else (lo_q - f0) / slope
+        xa_m, xb_m = max(xa_m, pa), min(xb_m, pb)
+        if xb_m >= xa_m:
+            ja = ia if xa_m == pa else _internal(xa_m, v, r)
+            jb = ib if xb_m == pb else _internal(xb_m, v, r)
+            bq = (lg[m + 1] - lg[m]) / (qg[m + 1] - qg[m])
+            aq = lg[m] - bq * qg[m]
+            ha = (aq + bq * (f0 + slope * xa_m)) * dt + sigma * ja
+            hb = (aq + bq * (f0 + slope * xb_m)) * dt + sigma * jb
+            da = bq * slope * (1.0 - 2.0 * r * ja / (v * v)) * dt + sigma
+            db = bq * slope * (1.0 - 2.0 * r * jb / (v * v)) * dt + sigma
+            if da >= 0.0 or jb <= ja:
+                val = ha
+            elif db <= 0.0:
+                val = hb
+            else:
+                xc = (hb - ha + da * ja - db * jb) / (da - db)
+                val = min(ha + da * (xc - ja), ha, hb)
+            if val < best:
+                best = val
+        if m == 0 or q_lo >= qg[m]:
+            break
+        m -= 1
+    if q_lo < qg[0]:  # the part below the first breakpoint: L constant there
+        xq = (qg[0] - f0) / slope
+        if xq < pb:
+            jq = _internal(max(xq, pa), v, r)
+            best = min(best, lg[0] * dt + min(sigma * jq, sigma * ib))
+    return best
+
+
+@njit(cache=True)
+def _linear_cost(q, qg, lg):
+    """L(q) of _wear_piece_min (constant below qg[0], the last piece extended above)."""
+    nq = qg.size
+    if q <= qg[0]:
+        return lg[0]
+    m = _piece_at(qg, nq, q)
+    return lg[m] + (lg[m + 1] - lg[m]) / (qg[m + 1] - qg[m]) * (q - qg[m])
+
+
+@njit(cache=True)
+def _interval_min(a, b, xa, xb, v, r, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg):
     """A lower bound on min over SC internal power xi in [a, b] (terminal power xa .. xb) of
     G(F(term(xi))) dt + sigma xi, piece by piece of the samples: on a piece F >= its chord less
     need_v (or F >= its right end where need_v is infinite), G of that is convex and
     nonincreasing in the terminal power, the terminal power is concave in xi, so the function
-    is convex on the piece, bounded below by its two end tangents' crossing."""
+    is convex on the piece, bounded below by its two end tangents' crossing. With the wear
+    (qg non-empty) the cost per second is the piecewise-linear minorant of _wear_piece_min
+    instead of G."""
+    wear = qg.size > 0
     if n == 1 or xb <= xa:  # one sample (the only feasible terminal power) or a point
         f = fs[0]
         if n > 1:
             f0, slope = _piece_line(xs, fs, need, _piece_at(xs, n, xa))
             f = f0 + slope * xa
-        g, _ = _g_hat(f, c_i, v2)
+        g = _linear_cost(f, qg, lg) if wear else _g_hat(f, c_i, v2)[0]
         return g * dt + min(sigma * a, sigma * b)
     best = np.inf
     w = _piece_at(xs, n, xa)
@@ -118,6 +186,11 @@ def _interval_min(a, b, xa, xb, v, r, xs, fs, need, n, c_i, v2, dt, sigma):
         ia = a if pa == xa else _internal(pa, v, r)
         ib = b if pb == xb else _internal(pb, v, r)
         f0, slope = _piece_line(xs, fs, need, w)
+        if wear:
+            m = _wear_piece_min(ia, ib, pa, pb, v, r, f0, slope, qg, lg, dt, sigma)
+            best = min(best, m)
+            w += 1
+            continue
         ha, da = _tangent_values(ia, pa, v, r, f0, slope, c_i, v2, dt, sigma)
         hb, db = _tangent_values(ib, pb, v, r, f0, slope, c_i, v2, dt, sigma)
         if da >= 0.0 or ib <= ia:
@@ -134,7 +207,7 @@ def _interval_min(a, b, xa, xb, v, r, xs, fs, need, n, c_i, v2, dt, sigma):
 
 
 @njit(cache=True)
-def _part_min(a, b, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma):
+def _part_min(a, b, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg):
     """_interval_min over SC internal power [a, b] (np.inf where empty), its terminal powers
     clipped to the samples' range (beyond it no plant decision is feasible)."""
     if a > b:
@@ -149,14 +222,15 @@ def _part_min(a, b, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma):
     if xb > xs[n - 1]:
         xb = xs[n - 1]
         b = _internal(xb, v, r_sc)
-    return _interval_min(a, b, xa, xb, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma)
+    return _interval_min(a, b, xa, xb, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg)
 
 
 @njit(cache=True)
 def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, r_sc, i_max, e,
-               mids, w_next, wp_next, s_next):  # fmt: skip
+               mids, w_next, wp_next, s_next, qg, lg, linear):  # fmt: skip
     """The bound on the shifted cost from SC energy in [lo_i, hi_i] at a stage's start: the
-    least over the next stage's cells j of the pair's stage bound plus w_next[j].
+    least over the next stage's cells j of the pair's stage bound plus w_next[j] (``linear``:
+    s_next is one value for every cell).
 
     The pair's shift is phi_k+1(E') - phi_k(E) = base + ds E - s' dt xi (E' = E - xi dt, ds
     = s' - s, s and s' the two cells' slopes); the least ds E over the start energies that
@@ -170,7 +244,28 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
     h = e[1] - e[0]
     j0 = max(int(np.floor((lo_i - xi_hi * dt - e[0]) / h)) - 1, 0)
     j1 = min(int(np.ceil((hi_i - xi_lo * dt - e[0]) / h)) + 1, mids.size)
-    for j in range(j0, j1):
+    if j1 <= j0:
+        return best
+    # where the potential's slope is one for all cells (the first pass), the least stage cost
+    # over every move bounds each pair's from below: the pair where that bound is least is
+    # taken first, and every pair whose bound is no better than the best value found is left
+    # out
+    floor_j = np.full(j1 - j0, -np.inf)
+    first = j0
+    if linear:
+        m_all = _part_min(xi_lo, xi_hi, v, r_sc, xs, fs, need, n, c_i, v2, dt, -s_next[j0] * dt,
+                          qg, lg)  # fmt: skip
+        for t in range(j1 - j0):
+            j = j0 + t
+            ds = s_next[j] - s_i
+            floor_j[t] = (w_next[j] + wp_next[j] - s_next[j] * mids[j] - wp_i + s_i * mid_i
+                          + min(ds * lo_i, ds * hi_i) + m_all)  # fmt: skip
+            if floor_j[t] < floor_j[first - j0]:
+                first = j
+    for t in range(-1, j1 - j0):
+        j = first if t < 0 else j0 + t
+        if (t >= 0 and j == first) or floor_j[j - j0] >= best:
+            continue
         wn = w_next[j]
         if wn == np.inf:
             continue
@@ -183,15 +278,15 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
         ds = s_next[j] - s_i
         if ds >= 0.0:  # least E: max(lo_i, lo_j + xi dt), the kink at xi = (lo_i - lo_j) / dt
             kink = (lo_i - e[j]) / dt
-            low = _part_min(a, min(b, kink), v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma)
+            low = _part_min(a, min(b, kink), v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg)
             high = _part_min(max(a, kink), b, v, r_sc, xs, fs, need, n, c_i, v2, dt,
-                             sigma + ds * dt) - ds * dt * kink  # fmt: skip
+                             sigma + ds * dt, qg, lg) - ds * dt * kink  # fmt: skip
             val = base + ds * lo_i + min(low, high)
         else:  # the largest E: min(hi_i, hi_j + xi dt), the kink at (hi_i - hi_j) / dt
             kink = (hi_i - e[j + 1]) / dt
             low = _part_min(a, min(b, kink), v, r_sc, xs, fs, need, n, c_i, v2, dt,
-                            sigma + ds * dt) - ds * dt * kink  # fmt: skip
-            high = _part_min(max(a, kink), b, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma)
+                            sigma + ds * dt, qg, lg) - ds * dt * kink  # fmt: skip
+            high = _part_min(max(a, kink), b, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg)
             val = base + ds * hi_i + min(low, high)
         if val < best:
             best = val
@@ -200,8 +295,9 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
 
 @njit(parallel=True, cache=True)
 def _backward(e, mids, e0, dt, xs_all, fs_all, need_all, off, cnt, c_i, v2, cap, r_sc, i_max,
-              w_term, wp, s, w, margin_w):  # fmt: skip
-    """One pass: w[k, i] for k = N .. 1 over the cells, then w[0, 0] from the point e0."""
+              w_term, wp, s, w, margin_w, qg_all, lg_all):  # fmt: skip
+    """One pass: w[k, i] for k = N .. 1 over the cells, then w[0, 0] from the point e0
+    (qg_all, lg_all: the wear's cost minorant per stage, rows of 0 columns without it)."""
     nst = dt.size
     cells = mids.size
     w[nst, :] = w_term
@@ -215,14 +311,21 @@ def _backward(e, mids, e0, dt, xs_all, fs_all, need_all, off, cnt, c_i, v2, cap,
                 w[k, i] = np.inf
             continue
         low = margin_w * dt[k]
+        linear = True
+        for j in range(cells):
+            if s[k + 1, j] != s[k + 1, 0]:
+                linear = False
+                break
         if k == 0:
             w[0, 0] = _row_value(e0, e0, 0.0, 0.0, e0, dt[0], xs, fs, need, n, c_i, v2[0], cap,
-                                 r_sc, i_max, e, mids, w[1], wp[1], s[1]) - low  # fmt: skip
+                                 r_sc, i_max, e, mids, w[1], wp[1], s[1], qg_all[0],
+                                 lg_all[0], linear) - low  # fmt: skip
             continue
         for i in prange(cells):
             w[k, i] = _row_value(e[i], e[i + 1], wp[k, i], s[k, i], mids[i], dt[k], xs, fs,
                                  need, n, c_i, v2[k], cap, r_sc, i_max, e, mids, w[k + 1],
-                                 wp[k + 1], s[k + 1]) - low  # fmt: skip
+                                 wp[k + 1], s[k + 1], qg_all[k], lg_all[k],
+                                 linear) - low  # fmt: skip
 
 
 def _slopes(phi, mids):
@@ -238,6 +341,54 @@ def _slopes(phi, mids):
     cnt[:, 1:] += ok
     cnt[:, :-1] += ok
     return np.where(cnt > 0, num / np.maximum(cnt, 1.0), 0.0)
+
+
+def _wear_cost_minorant(problem, v_oc_max, samples: int):
+    """(qg, lg): per stage (rows), breakpoints [W] and values [W] of a piecewise-linear,
+    nondecreasing minorant L of the least cost per second at chemical power at least q,
+    min over q' >= q of q' + c_I q'^2 / Voc^2 + w K_w f(|q'| / (Voc Q)), at the stage's largest
+    Voc (|I_B| >= |P_chem| / Voc_max; f = c sigma(c) nondecreasing, so the wear is at least
+    its value there). f is taken on ``samples`` C-rates and the fitted ones, each chord lowered
+    by what f can rise above it (ageing.wear_rate_minorant's allowance; its concave parts need
+    none), so that the function of q is convex on each piece (the c_I term); its least value
+    from each breakpoint on is exact, and the chords of those values are lowered by what the
+    c_I term's curvature leaves, c_I / Voc^2 dq^2 / 4 (formulations/convex.md 6a)."""
+    from ...ageing import _second_derivative
+
+    bat = problem.battery
+    life = bat.cycle_life
+    q_ah = bat.capacity_ah
+    c_max = max(bat.max_discharge_current_a, bat.max_charge_current_a) / q_ah
+    kinks = [c for c in life.c_rates if 0.0 < c < c_max]
+    cg = np.unique(np.concatenate((np.linspace(0.0, c_max, samples), kinks)))
+    f = cg * life.severity(cg)
+    f = np.minimum.accumulate(f[::-1])[::-1]  # f(c') >= this for every c' >= c
+    d2 = np.maximum(_second_derivative(life, cg), 0.0)
+    allowance = float(np.max(2.0 * np.maximum(d2[:-1], d2[1:]) * np.diff(cg) ** 2 / 8.0))
+    f_lb = f - allowance
+    wk = problem.wear_weight_j_per_pct * life.wear_rate_coefficient()
+    c_i = float(problem.current_weight)
+    unit = np.concatenate((-cg[::-1], cg[1:]))  # q / (Voc Q) at the breakpoints
+    fu = np.concatenate((f_lb[::-1], f_lb[1:]))
+    qg = v_oc_max[:, None] * q_ah * unit[None, :]
+    a = c_i / v_oc_max[:, None] ** 2
+    h = qg + a * qg * qg + wk * fu[None, :]  # the function at the breakpoints
+    # its least value on each piece: convex there (linear plus a q^2), at the clamped
+    # stationary point
+    dq = np.diff(qg, axis=1)
+    lin = 1.0 + wk * np.diff(fu)[None, :] / dq  # its slope without the c_I term
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q_star = np.where(a > 0.0, -lin / (2.0 * a), -np.inf)
+    q_star = np.clip(q_star, qg[:, :-1], qg[:, 1:])
+    h_star = (h[:, :-1] + lin * (q_star - qg[:, :-1])
+              + a * (q_star * q_star - qg[:, :-1] ** 2))  # fmt: skip
+    piece = np.minimum(np.minimum(h[:, :-1], h[:, 1:]), h_star)
+    least = np.empty_like(h)  # min over q' >= the breakpoint
+    least[:, -1] = h[:, -1]
+    least[:, :-1] = np.minimum.accumulate(piece[:, ::-1], axis=1)[:, ::-1]
+    least[:, :-1] = np.minimum(least[:, :-1], least[:, -1:])
+    lg = least - (a * np.max(dq, axis=1, keepdims=True) ** 2 / 4.0)
+    return np.ascontiguousarray(qg), np.ascontiguousarray(lg)
 
 
 def _multipliers(problem):
@@ -258,12 +409,13 @@ def _multipliers(problem):
 def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GRID_BOUND_SAMPLES,
                      passes: int = GRID_BOUND_PASSES, upper_bound_J: float | None = None):  # fmt: skip
     """A certified lower bound [J] on the objective of every feasible policy by DP over cells
-    of SC energy (module docstring; formulations/convex.md section 9).
+    of SC energy (module docstring; formulations/convex.md section 6a).
 
     Parameters
     ----------
     problem : PowerSplitProblem
-        Without a wear weight (the wear's own nonconvexity is not bounded here yet).
+        Any; with a wear weight the wear enters each pair's bound through
+        _wear_cost_minorant, its nonconvexity in the current kept.
     points : int, default GRID_BOUND_POINTS
         SC energy grid points over the problem's window (points - 1 cells), 3 .. 100 001.
     samples : int, default GRID_BOUND_SAMPLES
@@ -283,14 +435,10 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
     Raises
     ------
     EmsoptError
-        A wear weight, an argument out of range, or stages x cells above
-        GRID_BOUND_MAX_CELLS.
+        An argument out of range, or stages x cells above GRID_BOUND_MAX_CELLS.
     """
     from .relaxation import plan_upper_bound
 
-    if problem.wear_weight_j_per_pct > 0.0:
-        raise EmsoptError("grid_lower_bound: wear_weight_j_per_pct must be 0 (the wear's "
-                          f"nonconvexity is not bounded by it), got {problem.wear_weight_j_per_pct}")  # fmt: skip
     for name, val, lo_, hi_ in (("points", points, 3, 100_001), ("samples", samples, 3, 100_001),
                                 ("passes", passes, 1, 10)):  # fmt: skip
         if not isinstance(val, (int, np.integer)) or not lo_ <= val <= hi_:
@@ -323,6 +471,10 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
     bat = problem.battery
     s_lo, s_hi = soc_band(problem, j_ub)
     v2 = battery_kappa(bat, s_lo[:n_st], s_hi[:n_st])[1] ** 2
+    if problem.wear_weight_j_per_pct > 0.0:
+        qg, lg = _wear_cost_minorant(problem, np.sqrt(v2), GRID_BOUND_WEAR_SAMPLES)
+    else:
+        qg = lg = np.zeros((n_st, 0))
     plant = problem.plant
     e = np.linspace(plant.energy_min_j, plant.energy_upper_j, points)
     mids = 0.5 * (e[1:] + e[:-1])
@@ -343,7 +495,8 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
     for _ in range(passes):
         _backward(e, mids, float(problem.e_sc_initial), dt, xs_all, fs_all, need_all, off, cnt,
                   float(problem.current_weight), v2, float(plant.capacitance_f), float(plant.esr_ohm),
-                  float(plant.sc_max_current_a), w_term, wp, s, w, GRID_BOUND_MARGIN_W)  # fmt: skip
+                  float(plant.sc_max_current_a), w_term, wp, s, w, GRID_BOUND_MARGIN_W, qg,
+                  lg)  # fmt: skip
         value = float(w[0, 0])
         if not np.isfinite(value):
             best = value if value == np.inf else best
