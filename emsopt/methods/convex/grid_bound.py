@@ -349,8 +349,9 @@ def _wear_cost_minorant(problem, v_oc_max, samples: int):
     min over q' >= q of q' + c_I q'^2 / Voc^2 + w K_w f(|q'| / (Voc Q)), at the stage's largest
     Voc (|I_B| >= |P_chem| / Voc_max; f = c sigma(c) nondecreasing, so the wear is at least
     its value there). f is taken on ``samples`` C-rates and the fitted ones, each chord lowered
-    by what f can rise above it (ageing.wear_rate_minorant's allowance; its concave parts need
-    none), so that the function of q is convex on each piece (the c_I term); its least value
+    by what f can rise above it on its interval (ageing.wear_rate_minorant's allowance, per
+    interval; its concave parts need none), so that the function of q is convex on each
+    piece (the c_I term); its least value
     from each breakpoint on is exact, and the chords of those values are lowered by what the
     c_I term's curvature leaves, c_I / Voc^2 dq^2 / 4 (formulations/convex.md 6a)."""
     from ...ageing import _second_derivative
@@ -364,8 +365,11 @@ def _wear_cost_minorant(problem, v_oc_max, samples: int):
     f = cg * life.severity(cg)
     f = np.minimum.accumulate(f[::-1])[::-1]  # f(c') >= this for every c' >= c
     d2 = np.maximum(_second_derivative(life, cg), 0.0)
-    allowance = float(np.max(2.0 * np.maximum(d2[:-1], d2[1:]) * np.diff(cg) ** 2 / 8.0))
-    f_lb = f - allowance
+    # each chord lowered by what f can rise above it on its own interval (M h^2 / 8, M twice
+    # the larger end's f''); a breakpoint by the larger allowance of its two intervals, so
+    # that the line between two lowered breakpoints lies under the interval's lowered chord
+    allow = 2.0 * np.maximum(d2[:-1], d2[1:]) * np.diff(cg) ** 2 / 8.0
+    f_lb = f - np.maximum(np.append(allow, 0.0), np.insert(allow, 0, 0.0))
     wk = problem.wear_weight_j_per_pct * life.wear_rate_coefficient()
     c_i = float(problem.current_weight)
     unit = np.concatenate((-cg[::-1], cg[1:]))  # q / (Voc Q) at the breakpoints
