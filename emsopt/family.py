@@ -37,7 +37,6 @@ import math
 
 import numpy as np
 
-from ._validate import integer
 from .errors import InvalidParameterError
 from .limits import MAX_FAMILY_SEEDS, check_size
 
@@ -420,6 +419,8 @@ def run_family(seeds, methods, *, out, kind: str = "mixed", method_options=None,
         For an unknown method.
     """
     from .sweep import run_cells
+
+    from ._validate import integer
 
     grid_points = integer("family: grid_points", grid_points, minimum=0, maximum=100_001)
     if 0 < grid_points < 3:
