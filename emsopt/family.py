@@ -418,9 +418,8 @@ def run_family(seeds, methods, *, out, kind: str = "mixed", method_options=None,
     UnknownNameError
         For an unknown method.
     """
-    from .sweep import run_cells
-
     from ._validate import integer
+    from .sweep import run_cells
 
     grid_points = integer("family: grid_points", grid_points, minimum=0, maximum=100_001)
     if 0 < grid_points < 3:

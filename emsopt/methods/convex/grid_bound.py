@@ -440,6 +440,9 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
     ------
     EmsoptError
         An argument out of range, or stages x cells above GRID_BOUND_MAX_CELLS.
+    InfeasibleProblemError
+        Where the relaxation alone, solved for the SoC band's trajectory, proves the problem
+        infeasible.
     """
     from .relaxation import plan_upper_bound
 
@@ -488,8 +491,9 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
     wp = np.zeros((n_st + 1, cells))
     s = np.zeros((n_st + 1, cells))
     w = np.empty((n_st + 1, cells))
-    # the first pass's potential: -|multiplier| of the relaxation alone's SC energy balance
-    # that defines E_k, times E (the marginal value of SC energy along the route)
+    # the first pass's potential: -|multiplier| of the SC energy balance that defines E_k in the
+    # default bound's program (else the relaxation alone's), times E: the marginal value of SC
+    # energy along the route
     lam = _multipliers(problem)
     if lam is not None:
         idx = np.clip(np.arange(n_st + 1) - 1, 0, lam.size - 1)
