@@ -451,6 +451,19 @@ def _progress(i, n, name, result):
           file=sys.stderr, flush=True)  # fmt: skip
 
 
+def _grid_points(text: str):
+    """--grid-bound's value: "auto" or an integer (checked where it is used)."""
+    text = text.strip()
+    if text.lower() == "auto":
+        return "auto"
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: valid is 'auto', 0 or an integer 3 to 100001"
+        ) from None
+
+
 def _dask_arguments(p, unit: str) -> None:
     """The options of a table run on Dask (sweep, family): cluster, threads, retry, bound."""
     p.add_argument("--workers", type=int, default=2, help="local cluster processes (default 2)")
@@ -541,9 +554,9 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--plain-bound", action="store_true",
                     help="the bound of the relaxation alone at each weight (faster on long "
                     "routes, looser, still certified)")  # fmt: skip
-    pp.add_argument("--grid-bound", type=int, default=0, metavar="POINTS",
+    pp.add_argument("--grid-bound", type=_grid_points, default=0, metavar="POINTS",
                     help="the bound at each weight is the larger of the convex one and the grid "
-                    "bound on this many SC energy points (e.g. 801; sees the wear's "
+                    "bound on this many SC energy points (e.g. 801 or auto; sees the wear's "
                     "nonconvexity; default 0: the convex bound alone)")  # fmt: skip
     pp.add_argument("--csv", help="write the points (and the bound at each weight) as CSV")
     pp.add_argument("--plot", help="write the figure (PNG, SVG, PDF)")
@@ -634,9 +647,10 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--out", default="family.csv", metavar="FILE.csv",
                     help="the table, one row per seed and method; a rerun skips the rows already "
                     "in it (default family.csv)")  # fmt: skip
-    pf.add_argument("--grid-bound", type=int, default=None, metavar="POINTS",
+    pf.add_argument("--grid-bound", type=_grid_points, default=None, metavar="POINTS",
                     help="the bound is the larger of the convex one and the grid bound on this "
-                    "many SC energy points (default 801; 0: the convex bound alone)")  # fmt: skip
+                    "many SC energy points (default auto: as many as its budget of cell pairs "
+                    "allows; 0: the convex bound alone)")  # fmt: skip
     _dask_arguments(pf, "row")
     pf.set_defaults(func=cmd_family)
     return parser

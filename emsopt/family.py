@@ -42,8 +42,9 @@ from .limits import MAX_FAMILY_SEEDS, check_size
 
 FAMILY_VERSION = 1
 #: the grid bound's SC energy points in a family run (run_family, ``emsopt family``): the
-#: bound is the larger of the convex one and the grid bound (BENCHMARKS.md, family)
-GRID_POINTS = 801
+#: bound is the larger of the convex one and the grid bound, on as many points as its budget
+#: of pairs allows (convex.grid_bound.auto_points; BENCHMARKS.md, family)
+GRID_POINTS = "auto"
 FAMILY_KINDS = ("mixed", "bus", "car")
 MAX_FAMILY_STAGES = 900
 MAX_SEED = 2**63 - 1
@@ -315,7 +316,7 @@ def family_cells(
         Method -> options held fixed in every cell of that method.
     bound : bool, default True
         Whether the cells compute the bound (part of their identity).
-    grid_points : int, default 0
+    grid_points : int or "auto", default 0
         The grid bound's SC energy points (0: none; part of the cells' identity with the
         bound).
 
@@ -359,7 +360,7 @@ def family_cells(
                 bool(bound),
             ]
             if bound and grid_points:
-                ident.append(["grid_points", int(grid_points)])
+                ident.append(["grid_points", grid_points])
             fp = json.dumps(ident, sort_keys=True, default=str)
             opts = tuple(sorted(method_options.get(m, {}).items()))
             cells.append(Cell(f"family:{kind}:{seed}", m, (("seed", seed),), opts, fp))
@@ -397,9 +398,10 @@ def run_family(seeds, methods, *, out, kind: str = "mixed", method_options=None,
         Numba threads per cell.
     bound : bool, default True
         Fill gap_pct with the certified bound of each problem.
-    grid_points : int, default GRID_POINTS
+    grid_points : int or "auto", default GRID_POINTS
         The bound is the larger of the convex one and the grid bound on this many SC energy
-        points (convex.grid_lower_bound; 0: the convex one alone, 3 .. 100 001 otherwise).
+        points (convex.grid_lower_bound; 0: the convex one alone, "auto" or 3 .. 100 001
+        otherwise).
     retry_failed : bool, default False
         Run again the cells whose earlier row records an error.
     progress : bool, default True
@@ -418,14 +420,10 @@ def run_family(seeds, methods, *, out, kind: str = "mixed", method_options=None,
     UnknownNameError
         For an unknown method.
     """
-    from ._validate import integer
+    from .methods.convex.grid_bound import check_points
     from .sweep import run_cells
 
-    grid_points = integer("family: grid_points", grid_points, minimum=0, maximum=100_001)
-    if 0 < grid_points < 3:
-        raise InvalidParameterError(
-            f"family: grid_points must be 0 (no grid bound) or 3 to 100001, got {grid_points}"
-        )
+    grid_points = check_points("family: grid_points", grid_points)
     cells = family_cells(seeds, methods, kind, method_options, bound, grid_points)
     return run_cells(cells, out=out, scheduler=scheduler, workers=workers,
                      threads_per_worker=threads_per_worker, bound=bound,

@@ -318,8 +318,8 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
         The bound with the joint envelope (the tightest, the default of
         ``methods.convex.lower_bound``); False: the relaxation alone, a few times faster on
         long routes and looser (still certified).
-    grid_points : int, default 0
-        With a number of SC energy points (3 to 100 001), LB(w) is the larger of the convex
+    grid_points : int or "auto", default 0
+        With a number of SC energy points (3 to 100 001, or "auto"), LB(w) is the larger of the convex
         bound and the grid bound on that many points (``methods.convex.grid_lower_bound``,
         formulations/convex.md 6a), which sees the wear's nonconvexity in the current that the
         convex bound cannot: on bus-sort2 at 100 times the economic weight dp is 8.1 % above
@@ -343,16 +343,12 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
     """
     import pandas as pd
 
-    from ._validate import integer
     from .ageing import economic_wear_weight
     from .methods.convex import grid_lower_bound, lower_bound
+    from .methods.convex.grid_bound import check_points
     from .solve import solve
 
-    grid_points = integer("pareto: grid_points", grid_points, minimum=0, maximum=100_001)
-    if 0 < grid_points < 3:
-        raise InvalidParameterError(
-            f"pareto: grid_points must be 0 (no grid bound) or 3 to 100001, got {grid_points}"
-        )
+    grid_points = check_points("pareto: grid_points", grid_points)
 
     problem, methods, weights, baselines = check_arguments(problem, methods, weights, baselines,
                                                            per_method_options)  # fmt: skip

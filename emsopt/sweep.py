@@ -226,7 +226,7 @@ def run_cell(cell: Cell, bound: bool = True, numba_threads: int = 1, grid_points
         Compute the problem's bound (once per problem in this process) and the gap.
     numba_threads : int, default 1
         Numba threads for the cell.
-    grid_points : int, default 0
+    grid_points : int or "auto", default 0
         With the bound: also the grid bound on this many SC energy points, the larger bound
         kept (:func:`problem_bound`).
 
@@ -331,7 +331,7 @@ def problem_bound(scenario: str, overrides: tuple, problem=None, grid_points: in
         The cell's scenario overrides.
     problem : PowerSplitProblem, optional
         The problem, where it is already built.
-    grid_points : int, default 0
+    grid_points : int or "auto", default 0
         0: the convex bound alone.
 
     Returns
@@ -346,7 +346,7 @@ def problem_bound(scenario: str, overrides: tuple, problem=None, grid_points: in
 
         lb = lower_bound(problem)
         if grid_points and problem.wear_weight_j_per_pct == 0.0:
-            lb = max(lb, grid_lower_bound(problem, points=int(grid_points)))
+            lb = max(lb, grid_lower_bound(problem, points=grid_points))
         return lb, "", bound_status(problem) or ""
     except (EmsoptError, ArithmeticError, ValueError, RuntimeError, MemoryError) as exc:
         return None, _error_text(exc), ""
@@ -676,7 +676,7 @@ def run_cells(cells, *, out, scheduler=None, workers: int = 2, threads_per_worke
         A progress bar on stderr.
     label : str, default "sweep"
         The run's name in messages and the progress bar.
-    grid_points : int, default 0
+    grid_points : int or "auto", default 0
         With the bound: the grid bound too, on this many SC energy points (0: none; see
         :func:`problem_bound`).
 
@@ -710,7 +710,7 @@ def run_cells(cells, *, out, scheduler=None, workers: int = 2, threads_per_worke
         if todo:
             _run_on_dask(todo, table, scheduler, int(workers), int(threads_per_worker), bound,
                          _Progress(len(todo), len(cells) - len(todo), progress, label),
-                         int(grid_points))  # fmt: skip
+                         grid_points)  # fmt: skip
     df = pd.read_csv(table.path, dtype={"cell_id": str, "error": str, "worker": str})
     df["error"] = df["error"].fillna("")
     df = df.drop_duplicates("cell_id", keep="last")

@@ -185,3 +185,53 @@ def test_a_family_run_takes_the_larger_bound_and_refuses_bad_points(tmp_path):
     for bad in (1, -1, 2.5, 200_000):
         with pytest.raises(emsopt.InvalidParameterError, match="grid_points"):
             run_family([seed], ["dp"], out=tmp_path / "f.csv", grid_points=bad, progress=False)
+
+
+def test_auto_points_spend_the_budget_of_pairs_and_refine_short_routes():
+    """points="auto": odd, within the range, finer for shorter routes (the same budget of
+    pairs of cells), the estimated pairs within the budget, and the same bound as asking for
+    that many points."""
+    from emsopt.methods.convex.grid_bound import (
+        GRID_BOUND_AUTO_PAIRS,
+        GRID_BOUND_AUTO_RANGE,
+        auto_points,
+        check_points,
+    )
+
+    short, long_ = random_problem(86), random_problem(1)  # 17 and 279 stages
+    a, b = auto_points(short), auto_points(long_)
+    for pts in (a, b):
+        assert pts % 2 == 1 and GRID_BOUND_AUTO_RANGE[0] <= pts <= GRID_BOUND_AUTO_RANGE[1]
+    assert a > b
+    plant = long_.plant
+    window = plant.energy_upper_j - plant.energy_min_j
+    v = (2 * plant.energy_upper_j / plant.capacitance_f) ** 0.5
+    span = min(v * plant.sc_max_current_a, v * v / (2 * plant.esr_ohm)) + v * plant.sc_max_current_a
+    share = np.minimum(1.0, span * long_.stages.dt / window).sum()
+    assert (b - 1) ** 2 * share <= GRID_BOUND_AUTO_PAIRS < (b + 2) ** 2 * share
+    assert grid_lower_bound(short, points="auto") == grid_lower_bound(short, points=a)
+    assert check_points("x", " Auto ") == "auto" and check_points("x", 0) == 0
+    with pytest.raises(EmsoptError, match="grid_lower_bound: points"):
+        grid_lower_bound(short, points=0)
+
+
+def test_the_cli_takes_grid_points_as_auto_a_number_or_refuses_them_in_one_line(tmp_path, capsys):
+    """emsopt family --grid-bound: 0 is the convex bound alone (bound_J the same as without
+    the grid on a problem where the convex one is the tighter), a word other than auto exits
+    2 with one line."""
+    import pandas as pd
+
+    from emsopt.cli import main
+
+    base = ["family", "--seeds", "13", "--methods", "dp", "--workers", "1"]
+    assert main([*base, "--out", str(tmp_path / "a.csv"), "--grid-bound", "0"]) == 0
+    assert main([*base, "--out", str(tmp_path / "b.csv"), "--grid-bound", "401"]) == 0
+    alone = pd.read_csv(tmp_path / "a.csv")["bound_J"].iloc[0]
+    grid = pd.read_csv(tmp_path / "b.csv")["bound_J"].iloc[0]
+    assert grid > alone  # seed 13: the grid bound is the tighter (BENCHMARKS.md, family)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        main([*base, "--out", str(tmp_path / "c.csv"), "--grid-bound", "fine"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "--grid-bound" in err and "auto" in err and len(err.splitlines()) == 1

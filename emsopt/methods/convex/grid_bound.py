@@ -39,6 +39,10 @@ GRID_BOUND_SAMPLES = 201
 GRID_BOUND_PASSES = 1
 #: C-rates of the wear's cost minorant (with a wear weight; the fitted C-rates added)
 GRID_BOUND_WEAR_SAMPLES = 401
+#: points="auto": the most pairs of cells the bound may visit (its time grows with them: 1.5 to
+#: 2.5 s a family problem on this machine, BENCHMARKS.md), and the range of points it picks from
+GRID_BOUND_AUTO_PAIRS = 6e7
+GRID_BOUND_AUTO_RANGE = (401, 12801)
 #: the largest stages x cells the bound builds (three float arrays of that size)
 GRID_BOUND_MAX_CELLS = 20_000_000
 #: every stage's bound is lowered by this much power [W] times its duration (rounding)
@@ -395,6 +399,42 @@ def _wear_cost_minorant(problem, v_oc_max, samples: int):
     return np.ascontiguousarray(qg), np.ascontiguousarray(lg)
 
 
+def auto_points(problem) -> int:
+    """The SC energy grid points of ``points="auto"``: the most (odd, within
+    GRID_BOUND_AUTO_RANGE) whose pairs of cells a move can join number at most
+    GRID_BOUND_AUTO_PAIRS. A stage of duration dt joins each cell to those within
+    (P_max - P_min) dt of it, with P the SC internal power's range at the window's top voltage,
+    so the pairs are about cells^2 sum_k min(1, (P_max - P_min) dt_k / window): short routes
+    and short stages get finer cells (the cell slack falls with the cells' width, convex.md
+    6a)."""
+    plant = problem.plant
+    window = plant.energy_upper_j - plant.energy_min_j
+    v = (2.0 * plant.energy_upper_j / plant.capacitance_f) ** 0.5
+    span = (min(v * plant.sc_max_current_a, v * v / (2.0 * plant.esr_ohm))
+            + v * plant.sc_max_current_a)  # fmt: skip
+    share = float(np.sum(np.minimum(1.0, span * np.asarray(problem.stages.dt) / window)))
+    lo, hi = GRID_BOUND_AUTO_RANGE
+    cells = (GRID_BOUND_AUTO_PAIRS / max(share, 1e-12)) ** 0.5
+    points = int(min(max(cells + 1.0, lo), hi, GRID_BOUND_MAX_CELLS / (problem.n + 1) + 1))
+    return max(points - (1 - points % 2), 3)
+
+
+def check_points(name: str, value, allow_zero: bool = True):
+    """``value`` as grid points for the bound: "auto", 0 (where ``allow_zero``: no grid bound)
+    or an integer 3 .. 100 001; InvalidParameterError naming ``name`` otherwise."""
+    from ...errors import InvalidParameterError
+
+    if isinstance(value, str) and value.strip().lower() == "auto":
+        return "auto"
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+    if ok and (3 <= value <= 100_001 or (allow_zero and value == 0)):
+        return int(value)
+    zero = "0 (no grid bound), " if allow_zero else ""
+    raise InvalidParameterError(
+        f"{name}: got {value!r}, valid is {zero}'auto' or an integer 3 to 100001"
+    )
+
+
 def _multipliers(problem):
     """|multiplier| (J/J) of the SC energy balance per stage: the default bound's program's
     (convex.joint_dual), else the relaxation alone's; None where neither solved."""
@@ -420,8 +460,9 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
     problem : PowerSplitProblem
         Any; with a wear weight the wear enters each pair's bound through
         _wear_cost_minorant, its nonconvexity in the current kept.
-    points : int, default GRID_BOUND_POINTS
-        SC energy grid points over the problem's window (points - 1 cells), 3 .. 100 001.
+    points : int or "auto", default GRID_BOUND_POINTS
+        SC energy grid points over the problem's window (points - 1 cells), 3 .. 100 001;
+        "auto": auto_points (as many as GRID_BOUND_AUTO_PAIRS pairs of cells allow).
     samples : int, default GRID_BOUND_SAMPLES
         Samples of the SC terminal power per stage, 3 .. 100 001.
     passes : int, default GRID_BOUND_PASSES
@@ -446,8 +487,10 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
     """
     from .relaxation import plan_upper_bound
 
-    for name, val, lo_, hi_ in (("points", points, 3, 100_001), ("samples", samples, 3, 100_001),
-                                ("passes", passes, 1, 10)):  # fmt: skip
+    points = check_points("grid_lower_bound: points", points, allow_zero=False)
+    if points == "auto":
+        points = auto_points(problem)
+    for name, val, lo_, hi_ in (("samples", samples, 3, 100_001), ("passes", passes, 1, 10)):
         if not isinstance(val, (int, np.integer)) or not lo_ <= val <= hi_:
             raise EmsoptError(f"grid_lower_bound: {name} must be an integer in [{lo_}, {hi_}], "
                               f"got {val!r}")  # fmt: skip
