@@ -1,4 +1,4 @@
-"""The bound by DP over cells of SC energy (convex.grid_lower_bound, formulations/convex.md 6a)
+"""The bound by DP over cells of SC energy (convex.grid_lower_bound, formulations/grid_bound.md)
 against the convex bound, on the problem family and with the battery wear.
 
     python benchmarks/bench_grid_bound.py [--seeds 0:40] [--points 801,1601]

@@ -321,7 +321,7 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
     grid_points : int or "auto", default 0
         With a number of SC energy points (3 to 100 001, or "auto"), LB(w) is the larger of the convex
         bound and the grid bound on that many points (``methods.convex.grid_lower_bound``,
-        formulations/convex.md 6a), which sees the wear's nonconvexity in the current that the
+        formulations/grid_bound.md), which sees the wear's nonconvexity in the current that the
         convex bound cannot: on bus-sort2 at 100 times the economic weight dp is 8.1 % above
         the convex bound and 0.94 % above the grid bound on 801 points (a few seconds a
         weight there, longer on long routes). 0: the convex bound alone.

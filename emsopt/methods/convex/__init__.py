@@ -31,7 +31,7 @@ policy. All constraints are vectorised over the stages (one cone per family).
 ``grid_lower_bound`` (grid_bound.py) is a second certified bound, not convex: DP over cells of
 SC energy with the battery's cost through the converter bounded per cell pair, which sees the
 converter's light-load nonconvexity that every convex program time-shares away
-(formulations/convex.md section 6a).
+(formulations/grid_bound.md).
 """
 
 from __future__ import annotations

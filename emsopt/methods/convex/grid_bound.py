@@ -1,6 +1,6 @@
 """A certified lower bound by dynamic programming over cells of SC energy, which sees what a
 convex program cannot: the per-stage nonconvexity of the converter at light load
-(formulations/convex.md section 6a).
+(formulations/grid_bound.md).
 
 The SC energy window is cut into cells. For a stage and a pair of cells (the SC energy at the
 stage's start in one, at its end in the other) the cost of the stage is bounded below over
@@ -357,7 +357,7 @@ def _wear_cost_minorant(problem, v_oc_max, samples: int):
     interval; its concave parts need none), so that the function of q is convex on each
     piece (the c_I term); its least value
     from each breakpoint on is exact, and the chords of those values are lowered by what the
-    c_I term's curvature leaves, c_I / Voc^2 dq^2 / 4 (formulations/convex.md 6a)."""
+    c_I term's curvature leaves, c_I / Voc^2 dq^2 / 4 (formulations/grid_bound.md)."""
     from ...ageing import _second_derivative
 
     bat = problem.battery
@@ -405,8 +405,7 @@ def auto_points(problem) -> int:
     GRID_BOUND_AUTO_PAIRS. A stage of duration dt joins each cell to those within
     (P_max - P_min) dt of it, with P the SC internal power's range at the window's top voltage,
     so the pairs are about cells^2 sum_k min(1, (P_max - P_min) dt_k / window): short routes
-    and short stages get finer cells (the cell slack falls with the cells' width, convex.md
-    6a)."""
+    and short stages get finer cells (the cell slack falls with the cells' width, formulations/grid_bound.md)."""
     plant = problem.plant
     window = plant.energy_upper_j - plant.energy_min_j
     v = (2.0 * plant.energy_upper_j / plant.capacitance_f) ** 0.5
@@ -453,7 +452,7 @@ def _multipliers(problem):
 def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GRID_BOUND_SAMPLES,
                      passes: int = GRID_BOUND_PASSES, upper_bound_J: float | None = None):  # fmt: skip
     """A certified lower bound [J] on the objective of every feasible policy by DP over cells
-    of SC energy (module docstring; formulations/convex.md section 6a).
+    of SC energy (module docstring; formulations/grid_bound.md).
 
     Parameters
     ----------
