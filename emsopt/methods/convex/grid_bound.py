@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 from ...errors import EmsoptError
+from ...physics import _sc_voltage, _source_current, _terminal_power
 from .band import battery_kappa, soc_band, terminal_energy
 from .envelope import _stage_samples, stage_arguments
 
@@ -51,11 +52,14 @@ GRID_BOUND_MARGIN_W = 1e-3
 
 @njit(cache=True)
 def _internal(x, v, r):
-    """SC internal power [W] for terminal power x [W] at voltage v [V] (physics's chain)."""
-    d = v * v - 4.0 * r * x
-    if d < 0.0:
-        d = 0.0
-    return v * 2.0 * x / (v + d**0.5)
+    """SC internal power [W] for terminal power x [W] at voltage v [V]: V I_sc (physics)."""
+    return v * _source_current(x, v, r)
+
+
+@njit(cache=True)
+def _terminal(xi, v, r):
+    """SC terminal power [W] for internal power xi [W] at voltage v [V] (physics)."""
+    return _terminal_power(xi / v, v, r)
 
 
 @njit(cache=True)
@@ -216,8 +220,8 @@ def _part_min(a, b, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg):
     clipped to the samples' range (beyond it no plant decision is feasible)."""
     if a > b:
         return np.inf
-    xa = a - r_sc * a * a / (v * v)
-    xb = b - r_sc * b * b / (v * v)
+    xa = _terminal(a, v, r_sc)
+    xb = _terminal(b, v, r_sc)
     if xb < xs[0] or xa > xs[n - 1]:
         return np.inf
     if xa < xs[0]:
@@ -240,7 +244,7 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
     = s' - s, s and s' the two cells' slopes); the least ds E over the start energies that
     the move xi allows (E in the cell and E - xi dt in cell j) is a hinge in xi, so each pair
     is bounded on the two sides of the hinge's kink."""
-    v = (2.0 * hi_i / cap) ** 0.5  # the cell's highest voltage: the least SC loss
+    v = _sc_voltage(hi_i, cap)  # the cell's highest voltage: the least SC loss
     xi_lo = -v * i_max
     xi_hi = min(v * i_max, v * v / (2.0 * r_sc))
     best = np.inf
@@ -405,10 +409,11 @@ def auto_points(problem) -> int:
     GRID_BOUND_AUTO_PAIRS. A stage of duration dt joins each cell to those within
     (P_max - P_min) dt of it, with P the SC internal power's range at the window's top voltage,
     so the pairs are about cells^2 sum_k min(1, (P_max - P_min) dt_k / window): short routes
-    and short stages get finer cells (the cell slack falls with the cells' width, formulations/grid_bound.md)."""
+    and short stages get finer cells (the cell slack falls with the cells' width;
+    formulations/grid_bound.md)."""
     plant = problem.plant
     window = plant.energy_upper_j - plant.energy_min_j
-    v = (2.0 * plant.energy_upper_j / plant.capacitance_f) ** 0.5
+    v = _sc_voltage(plant.energy_upper_j, plant.capacitance_f)
     span = (min(v * plant.sc_max_current_a, v * v / (2.0 * plant.esr_ohm))
             + v * plant.sc_max_current_a)  # fmt: skip
     share = float(np.sum(np.minimum(1.0, span * np.asarray(problem.stages.dt) / window)))
