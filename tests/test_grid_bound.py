@@ -235,3 +235,54 @@ def test_the_cli_takes_grid_points_as_auto_a_number_or_refuses_them_in_one_line(
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert "--grid-bound" in err and "auto" in err and len(err.splitlines()) == 1
+
+
+def test_a_move_at_the_converters_rating_from_low_in_a_cell_keeps_a_bound_below_its_cost():
+    """A review found moves at the converter's rating that start low in their cell, feasible in
+    the plant, whose pair bound was infinite (the rating was read as an SC internal power at
+    the cell's top voltage, where it is least); on seed 29 at 401 points: every such move's
+    pair bound is finite and at most the plant's cost of the stage."""
+    from emsopt.methods.convex import grid_bound as gb
+    from emsopt.methods.convex.band import battery_kappa, soc_band
+    from emsopt.methods.convex.envelope import _stage_samples, stage_arguments
+    from emsopt.methods.convex.relaxation import plan_upper_bound
+    from emsopt.physics import COL, NCOL, _sc_voltage, plant_step
+
+    problem, points = random_problem(29), 401
+    j_ub = plan_upper_bound(problem)
+    x, g, g2_down, g1, floor, per_stage = stage_arguments(problem, 201, j_ub)
+    plant, st = problem.plant, problem.stages
+    e = np.linspace(plant.energy_min_j, plant.energy_upper_j, points)
+    h = e[1] - e[0]
+    s_lo, s_hi = soc_band(problem, j_ub)
+    v2 = battery_kappa(problem.battery, s_lo, s_hi)[1] ** 2
+    out, none, moves = np.zeros((1, NCOL)), np.zeros(0), 0
+    for k in range(1, 6):
+        size = x.size + 2
+        xs, fs, ps, need = (np.empty(size) for _ in range(4))
+        p_d, ex, ep, p_cut, kappa = per_stage[k]
+        n = _stage_samples(x, g, g2_down, g1, p_d, ex, ep, floor, p_cut, kappa, xs, fs, ps, need)
+        dt, soc = float(st.dt[k]), float(s_hi[k])
+        for i in range(points - 1):
+            e0 = e[i] + 1e-6 * h  # low in cell i
+            plant_step(soc, e0, plant.converter_rated_w, 0.0, float(st.P_D[k]),
+                       float(st.brake_cap[k]), dt, plant, out, 0)  # fmt: skip
+            e1 = e0 - out[0, COL["P_sc_int"]] * dt
+            j = int(np.floor((e1 - e[0]) / h))
+            if out[0, COL["clipped"]] or out[0, COL["shortfall"]] > 0 or not 0 <= j < points - 1:
+                continue
+            moves += 1
+            v, v_lo = (
+                _sc_voltage(e[i + 1], plant.capacitance_f),
+                _sc_voltage(e[i], plant.capacitance_f),
+            )
+            i_max, r = plant.sc_max_current_a, plant.esr_ohm
+            a = max((e[i] - e[j + 1]) / dt, -v * i_max)
+            b = min((e[i + 1] - e[j]) / dt, v * i_max, v * v / (2 * r))
+            bound = gb._part_min(a, b, v, v_lo, r, xs, fs, need, n, problem.current_weight,
+                                 v2[k], dt, 0.0, none, none)  # fmt: skip
+            cost = (
+                out[0, COL["P_chem"]] * dt + problem.current_weight * out[0, COL["I_B"]] ** 2 * dt
+            )
+            assert np.isfinite(bound) and bound <= cost + 1e-9 * abs(cost), (k, i, bound, cost)
+    assert moves > 0

@@ -215,22 +215,37 @@ def _interval_min(a, b, xa, xb, v, r, xs, fs, need, n, c_i, v2, dt, sigma, qg, l
 
 
 @njit(cache=True)
-def _part_min(a, b, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg):
-    """_interval_min over SC internal power [a, b] (np.inf where empty), its terminal powers
-    clipped to the samples' range (beyond it no plant decision is feasible)."""
+def _part_min(a, b, v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg):
+    """_interval_min over SC internal power [a, b] (np.inf where empty) for a start cell whose
+    voltage lies in [v_lo, v], the terminal powers at the top voltage v (the least SC loss).
+    Below the samples' range no plant decision is feasible. Above it (the converter's rating
+    xs[n - 1]) the terminal power at v would exceed the rating, but at a lower voltage of the
+    cell the same internal power gives less: up to internal(xs[n - 1], v_lo) the move may be
+    feasible, with a terminal power of at most xs[n - 1], so it costs at least F's value there
+    (F never rises), plus sigma xi."""
     if a > b:
         return np.inf
+    top = np.inf
+    t_star = _internal(xs[n - 1], v, r_sc)
+    if b > t_star:
+        b_top = min(b, _internal(xs[n - 1], v_lo, r_sc))
+        a_top = max(a, t_star)
+        if b_top >= a_top:
+            g = _linear_cost(fs[n - 1], qg, lg) if qg.size > 0 else _g_hat(fs[n - 1], c_i, v2)[0]
+            top = g * dt + min(sigma * a_top, sigma * b_top)
+        b = t_star
+        if a > b:
+            return top
     xa = _terminal(a, v, r_sc)
     xb = _terminal(b, v, r_sc)
-    if xb < xs[0] or xa > xs[n - 1]:
-        return np.inf
+    if xb < xs[0]:
+        return top
     if xa < xs[0]:
         xa = xs[0]
         a = _internal(xa, v, r_sc)
-    if xb > xs[n - 1]:
-        xb = xs[n - 1]
-        b = _internal(xb, v, r_sc)
-    return _interval_min(a, b, xa, xb, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg)
+    xb = min(xb, xs[n - 1])
+    main = _interval_min(a, b, xa, xb, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg)
+    return min(main, top)
 
 
 @njit(cache=True)
@@ -245,6 +260,7 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
     the move xi allows (E in the cell and E - xi dt in cell j) is a hinge in xi, so each pair
     is bounded on the two sides of the hinge's kink."""
     v = _sc_voltage(hi_i, cap)  # the cell's highest voltage: the least SC loss
+    v_lo = _sc_voltage(lo_i, cap)  # its lowest (where the converter's rating binds last)
     xi_lo = -v * i_max
     xi_hi = min(v * i_max, v * v / (2.0 * r_sc))
     best = np.inf
@@ -261,7 +277,7 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
     floor_j = np.full(j1 - j0, -np.inf)
     first = j0
     if linear:
-        m_all = _part_min(xi_lo, xi_hi, v, r_sc, xs, fs, need, n, c_i, v2, dt, -s_next[j0] * dt,
+        m_all = _part_min(xi_lo, xi_hi, v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt, -s_next[j0] * dt,
                           qg, lg)  # fmt: skip
         for t in range(j1 - j0):
             j = j0 + t
@@ -286,15 +302,19 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
         ds = s_next[j] - s_i
         if ds >= 0.0:  # least E: max(lo_i, lo_j + xi dt), the kink at xi = (lo_i - lo_j) / dt
             kink = (lo_i - e[j]) / dt
-            low = _part_min(a, min(b, kink), v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg)
-            high = _part_min(max(a, kink), b, v, r_sc, xs, fs, need, n, c_i, v2, dt,
+            low = _part_min(
+                a, min(b, kink), v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg
+            )
+            high = _part_min(max(a, kink), b, v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt,
                              sigma + ds * dt, qg, lg) - ds * dt * kink  # fmt: skip
             val = base + ds * lo_i + min(low, high)
         else:  # the largest E: min(hi_i, hi_j + xi dt), the kink at (hi_i - hi_j) / dt
             kink = (hi_i - e[j + 1]) / dt
-            low = _part_min(a, min(b, kink), v, r_sc, xs, fs, need, n, c_i, v2, dt,
+            low = _part_min(a, min(b, kink), v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt,
                             sigma + ds * dt, qg, lg) - ds * dt * kink  # fmt: skip
-            high = _part_min(max(a, kink), b, v, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg)
+            high = _part_min(
+                max(a, kink), b, v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg
+            )
             val = base + ds * hi_i + min(low, high)
         if val < best:
             best = val
