@@ -84,6 +84,19 @@ def _tangent_values(xi, x, v, r, f0, slope, c_i, v2, dt, sigma):
 
 
 @njit(cache=True)
+def _tangent_floor(ia, ha, da, ib, hb, db):
+    """A lower bound on min over [ia, ib] of a convex function with values ha, hb and slopes da,
+    db at the ends: an end where the function rises away from the interval, else where the two
+    end tangents cross (the function lies above both)."""
+    if da >= 0.0 or ib <= ia:
+        return ha
+    if db <= 0.0:
+        return hb
+    xc = (hb - ha + da * ia - db * ib) / (da - db)
+    return min(ha + da * (xc - ia), ha, hb)
+
+
+@njit(cache=True)
 def _piece_at(xs, n, x):
     """The sample interval w (0 .. n - 2) with xs[w] <= x, the last such (x >= xs[0])."""
     lo, hi = 0, n - 1
@@ -139,13 +152,7 @@ def _wear_piece_min(ia, ib, pa, pb, v, r, f0, slope, qg, lg, dt, sigma):
             hb = (aq + bq * (f0 + slope * xb_m)) * dt + sigma * jb
             da = bq * slope * (1.0 - 2.0 * r * ja / (v * v)) * dt + sigma
             db = bq * slope * (1.0 - 2.0 * r * jb / (v * v)) * dt + sigma
-            if da >= 0.0 or jb <= ja:
-                val = ha
-            elif db <= 0.0:
-                val = hb
-            else:
-                xc = (hb - ha + da * ja - db * jb) / (da - db)
-                val = min(ha + da * (xc - ja), ha, hb)
+            val = _tangent_floor(ja, ha, da, jb, hb, db)
             if val < best:
                 best = val
         if m == 0 or q_lo >= qg[m]:
@@ -201,13 +208,7 @@ def _interval_min(a, b, xa, xb, v, r, xs, fs, need, n, c_i, v2, dt, sigma, qg, l
             continue
         ha, da = _tangent_values(ia, pa, v, r, f0, slope, c_i, v2, dt, sigma)
         hb, db = _tangent_values(ib, pb, v, r, f0, slope, c_i, v2, dt, sigma)
-        if da >= 0.0 or ib <= ia:
-            m = ha
-        elif db <= 0.0:
-            m = hb
-        else:  # the tangents at the ends cross inside: a convex function lies above both
-            xc = (hb - ha + da * ia - db * ib) / (da - db)
-            m = min(ha + da * (xc - ia), ha, hb)
+        m = _tangent_floor(ia, ha, da, ib, hb, db)
         if m < best:
             best = m
         w += 1
