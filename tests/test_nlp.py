@@ -37,6 +37,20 @@ def test_nlp_is_a_feasible_plant_trajectory_no_worse_than_its_warm_start(udds):
     assert r.predicted_objective_J == pytest.approx(r.objective_J, rel=1e-3)
 
 
+def test_nlp_keeps_its_warm_start_where_ipopt_ends_worse_in_the_plant():
+    """The family's seed 188 (13 stages, terminal free): IPOPT's local optimum of the rounded
+    program is 0.41 % above its dp start in the plant; nlp keeps the start's trajectory."""
+    from emsopt.family import random_problem
+
+    prob = random_problem(188)
+    r = emsopt.solve(prob, "nlp")
+    start = r.info["warm_start_objective_J"]
+    assert r.status == "ok" and prob.terminal_ok(r.e_sc[-1])
+    assert r.info["kept_warm_start"] is True
+    assert r.info["ipopt_plan_objective_J"] > start * (1 + 1e-3)  # IPOPT's plan: worse
+    assert r.objective_J == pytest.approx(start, rel=1e-7)
+
+
 def test_nlp_improves_on_the_dp_grid_where_the_sc_works(lap):
     dp = emsopt.solve(lap, "dp", grid_points=201)
     r = emsopt.solve(lap, "nlp")  # warm start: dp at its default grid

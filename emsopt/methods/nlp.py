@@ -27,6 +27,9 @@ trajectory (the default) it converges in a few dozen iterations and removes the 
 nominal-SoC errors; from the convex plan, whose relaxed converter operates inside the hull of
 the light-load region, it needs hundreds of iterations on bus-vecto-urban and ends in a worse
 local optimum (numbers in formulations/nlp.md).
+The plan IPOPT finds is judged in the plant against its start, and where it is worse there
+(the rounded program's optimum need not be the plant's) the start's own trajectory is kept
+(``info['kept_warm_start']``): nlp is never worse than its warm start.
 """
 
 from __future__ import annotations
@@ -311,9 +314,17 @@ def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt, progress):
     predicted = float(sol["f"]) * prog.s_obj
     if not np.all(np.isfinite(z["E"])):
         raise SolverError(f"nlp: IPOPT returned non-finite values ({status})")
-    policy = EnergyTrackingPolicy(
-        z["E"], problem.e_sc_terminal_min + 1e-9 * problem.supercapacitor.energy_max_j
-    )
+    e_final_min = problem.e_sc_terminal_min + 1e-9 * problem.supercapacitor.energy_max_j
+    policy = EnergyTrackingPolicy(z["E"], e_final_min)
+    # IPOPT's local optimum of the rounded program can be worse in the exact plant than the
+    # plant trajectory it started from (the family's seed 188: 0.41 % above its dp start): the
+    # better of the two is kept, judged in the plant
+    from ..simulate import simulate
+
+    run = simulate(problem, policy)
+    kept_start = not run.feasible or run.objective_J > start.objective_J
+    if kept_start:
+        policy = EnergyTrackingPolicy(start.e_sc, e_final_min)
     policy.predicted_objective_J = predicted
     policy.info = {
         "ipopt_status": status,
@@ -324,6 +335,9 @@ def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt, progress):
         "warm_start": warm_start,
         "warm_start_s": t_warm,
         "warm_start_objective_J": start.objective_J,
+        # the plan is the warm start's own trajectory: IPOPT's was worse in the plant
+        "kept_warm_start": bool(kept_start),
+        "ipopt_plan_objective_J": float(run.objective_J) if run.feasible else None,
         # a KKT point at the start itself (IPOPT moved nothing): say so rather than hide it
         "moved_from_warm_start": bool(np.max(np.abs(np.asarray(sol["x"]).ravel() - x0)) > 1e-6),
         "variables": int(prog.lbx.size),
