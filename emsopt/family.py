@@ -346,6 +346,8 @@ def family_cells(
         if name not in methods:
             raise InvalidParameterError(f"family: options given for '{name}', which is not run")
     resolved = {m: get_method(m).resolve_options(method_options.get(m, {})) for m in methods}
+    from .methods.convex.grid_bound import GRID_BOUND_REVISION
+
     cells = []
     for seed in seeds:
         seed = _check(seed, kind)
@@ -360,7 +362,7 @@ def family_cells(
                 bool(bound),
             ]
             if bound and grid_points:
-                ident.append(["grid_points", grid_points])
+                ident.append(["grid_points", grid_points, GRID_BOUND_REVISION])
             fp = json.dumps(ident, sort_keys=True, default=str)
             opts = tuple(sorted(method_options.get(m, {}).items()))
             cells.append(Cell(f"family:{kind}:{seed}", m, (("seed", seed),), opts, fp))

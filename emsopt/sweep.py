@@ -318,7 +318,9 @@ def cell_problem(scenario: str, overrides: tuple):
 def problem_bound(scenario: str, overrides: tuple, problem=None, grid_points: int = 0) -> tuple:
     """The certified bound of one cell problem: the convex relaxation's, or with
     ``grid_points`` the larger of it and the grid bound's (convex.grid_lower_bound on that many
-    SC energy points; problems with a wear weight keep the convex one).
+    SC energy points, its SoC band and GRID_BOUND_REFINE rounds of refinement under
+    known_upper_bound: the better of the relaxation's plan and dp's; problems with a wear
+    weight keep the convex one).
 
     In a sweep it is a task of its own, once per problem, ahead of the cells. Never raises
     for an emsopt error or a solver failure: the error text says what happened.
@@ -343,10 +345,15 @@ def problem_bound(scenario: str, overrides: tuple, problem=None, grid_points: in
         if problem is None:
             problem = cell_problem(scenario, overrides)
         from .methods.convex import bound_status, grid_lower_bound, lower_bound
+        from .methods.convex.grid_bound import GRID_BOUND_REFINE, known_upper_bound
 
         lb = lower_bound(problem)
         if grid_points and problem.wear_weight_j_per_pct == 0.0:
-            lb = max(lb, grid_lower_bound(problem, points=grid_points))
+            # the SoC band and the refinement take the better of the relaxation's plan and
+            # dp's, both feasible trajectories: LB <= the optimum <= that
+            j_ub = known_upper_bound(problem)
+            lb = max(lb, grid_lower_bound(problem, points=grid_points, upper_bound_J=j_ub,
+                                          refine=GRID_BOUND_REFINE))  # fmt: skip
         return lb, "", bound_status(problem) or ""
     except (EmsoptError, ArithmeticError, ValueError, RuntimeError, MemoryError) as exc:
         return None, _error_text(exc), ""

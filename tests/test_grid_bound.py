@@ -286,3 +286,82 @@ def test_a_move_at_the_converters_rating_from_low_in_a_cell_keeps_a_bound_below_
             )
             assert np.isfinite(bound) and bound <= cost + 1e-9 * abs(cost), (k, i, bound, cost)
     assert moves > 0
+
+
+@pytest.mark.parametrize("seed", SEEDS[:12])
+def test_the_soc_band_given_the_sc_energy_holds_on_every_feasible_trajectory(seed):
+    """cell_soc_band: the SoC at each stage's start of every feasible trajectory with J <= J_ub
+    lies in the band of its SC energy's range (here the trajectory's own energy +- 1 kJ, and
+    J_ub its own objective), and that band lies within soc_band's."""
+    from emsopt.methods.convex.band import cell_soc_band, soc_band
+
+    problem = random_problem(seed)
+    results = {m: _run(problem, m) for m in ("dp", "ecms", "battery_only")}
+    feasible = _with_random_plans(problem, results, np.random.default_rng([seed, 5]), (0.3,))
+    n = problem.n
+    for m, r in feasible.items():
+        e = r.e_sc[:n, None]
+        lo, hi = cell_soc_band(problem, r.objective_J, e - 1e3, e + 1e3)
+        s = r.soc[:n]
+        assert np.all(lo[:, 0] <= s + 1e-12) and np.all(s <= hi[:, 0] + 1e-12), m
+        band_lo, band_hi = soc_band(problem, r.objective_J)
+        assert np.all(lo[:, 0] >= band_lo) and np.all(hi[:, 0] <= band_hi), m
+
+
+def test_zones_of_the_soc_band_tighten_the_grid_bound_on_a_near_zero_route():
+    """Seed 18 (c_I = 0.1, 33 stages, the objective near -3 kJ): the battery's SoC band over
+    the whole SC window is 0.02 wide, so its Voc and R corners cost about 4.8 J; zones of
+    cells with the band of their SC energy range recover most of it, still below dp."""
+    from emsopt.methods.convex import grid_bound
+
+    problem = random_problem(18)
+    one = grid_bound._GridProblem(problem, 1001, 201, None, zones=1)
+    many = grid_bound._GridProblem(problem, 1001, 201, None, zones=16)
+    assert many.zones == 16 and one.zones == 1
+    wp, s = one.linear_potential(-grid_bound._multipliers(problem))
+    b1, b16 = one.run(wp, s)[0], many.run(wp, s)[0]
+    dp = _run(problem, "dp")
+    assert b1 + 2.0 < b16 <= dp.objective_J
+
+
+@pytest.mark.parametrize("seed", [18, *SEEDS[:6]])
+def test_the_refinement_keeps_every_trajectory_no_worse_than_the_upper_bound(seed):
+    """kept_bands: every feasible trajectory whose objective is at most J_ub has its SC energy
+    inside the kept band at every stage (here J_ub is the worst of dp, ecms and a random plan,
+    so all of them must lie inside), and the refined bound stays below each of them."""
+    from emsopt.methods.convex import grid_bound
+
+    problem = random_problem(seed)
+    results = {m: _run(problem, m) for m in ("dp", "ecms")}
+    feasible = _with_random_plans(problem, results, np.random.default_rng([seed, 3]), (0.05,))
+    if not feasible:
+        return
+    j_ub = max(r.objective_J for r in feasible.values())
+    grid = grid_bound._GridProblem(problem, 201, 201, j_ub)
+    wp, s = grid.linear_potential(-grid_bound._multipliers(problem))
+    value, phi = grid.run(wp, s)
+    lo, hi = grid.kept_bands(wp, s, phi, j_ub)
+    tol = 1e-6 * problem.supercapacitor.energy_max_j
+    for m, r in feasible.items():
+        e = r.e_sc
+        assert np.all(lo[1:] - tol <= e[1:]) and np.all(e[1:] <= hi[1:] + tol), m
+    refined = grid_lower_bound(problem, points=201, upper_bound_J=j_ub, refine=2)
+    assert refined >= value - 1e-9 * abs(value)
+    for m, r in feasible.items():
+        assert refined <= r.objective_J + 1e-9 * abs(r.objective_J), (m, refined, r.objective_J)
+
+
+def test_the_refinement_closes_most_of_the_near_zero_routes_slack():
+    """Seed 18 (objective near -2.95 kJ): one round of refinement under dp's objective leaves
+    the bound within 0.1 % of the best method (0.38 % without it, 0.45 % below dp)."""
+    from emsopt.methods.convex.grid_bound import known_upper_bound
+
+    problem = random_problem(18)
+    j_ub = known_upper_bound(problem)
+    dp = _run(problem, "dp")
+    assert j_ub <= dp.objective_J
+    plain = grid_lower_bound(problem, points=2547, upper_bound_J=j_ub)
+    refined = grid_lower_bound(problem, points=2547, upper_bound_J=j_ub, refine=1)
+    best = min(dp.objective_J, _run(problem, "ecms").objective_J)
+    assert plain < refined <= best
+    assert (best - refined) / abs(refined) < 1e-3 < (best - plain) / abs(plain)

@@ -162,10 +162,43 @@ def soc_band(problem, upper_bound_J: float = np.inf, passes: int = 3):
     Each pass takes the slopes L_j on the previous pass's band. The inverse of Phi is rounded
     outward to a fine grid. None of this is an approximation: every plant trajectory with
     J <= upper_bound_J lies inside the band. Full window where Voc does not rise with SoC."""
+    return _soc_band_cached(problem, upper_bound_J, passes)[:2]
+
+
+def _soc_band_cached(problem, upper_bound_J, passes=3):
+    """(s_lo, s_hi, delta) of soc_band, cached per problem (delta [J]: the bound on z_k -
+    Phi(s_k) its last pass took; np.inf where the band is the whole window)."""
     key = ("soc_band", float(upper_bound_J), int(passes))
     if key not in problem.cache:
         problem.cache[key] = _soc_band(problem, upper_bound_J, passes)
     return problem.cache[key]
+
+
+def cell_soc_band(problem, upper_bound_J, e_low, e_high):
+    """(s_lo, s_hi): bounds on the battery SoC at the start of stage k (rows k = 0 .. N - 1) of
+    every feasible plant trajectory whose objective is at most upper_bound_J and whose SC
+    energy at that start lies in [e_low[k, z], e_high[k, z]] (arrays of shape (N, Z)): soc_band
+    with the SC's contribution pinned by the energy range (chemical_energy_bounds with
+    e_low, e_high), within soc_band's own bounds. formulations/grid_bound.md, the SoC band per
+    zone."""
+    e_low = np.asarray(e_low, dtype=float)
+    e_high = np.asarray(e_high, dtype=float)
+    s_lo, s_hi, delta = _soc_band_cached(problem, upper_bound_J)
+    out_lo = np.broadcast_to(s_lo[:, None], e_low.shape).copy()
+    out_hi = np.broadcast_to(s_hi[:, None], e_low.shape).copy()
+    if not np.isfinite(delta):
+        return out_lo, out_hi
+    bat = problem.battery
+    grid, phi = _soc_grid_energy(bat, float(problem.soc_batt_initial), 4001)
+    z_lo, z_up = chemical_energy_bounds(problem, upper_bound_J, e_low, e_high)
+    i_lo = np.searchsorted(-phi, -z_up, side="right") - 1
+    new_lo = np.where(i_lo >= 0, grid[np.clip(i_lo, 0, grid.size - 1)], bat.soc_min)
+    i_hi = np.searchsorted(-phi, -(z_lo - delta), side="left")
+    new_hi = np.where(i_hi < grid.size, grid[np.clip(i_hi, 0, grid.size - 1)], bat.soc_max)
+    out_lo = np.maximum(out_lo, new_lo)
+    out_hi = np.minimum(out_hi, new_hi)
+    out_lo[0] = out_hi[0] = float(problem.soc_batt_initial)
+    return out_lo, np.maximum(out_hi, out_lo)  # empty only if no trajectory is that good
 
 
 def _soc_band(problem, upper_bound_J, passes):
@@ -176,7 +209,7 @@ def _soc_band(problem, upper_bound_J, passes):
     s_lo[0] = s_hi[0] = s0
     bp, voc_t = bat.soc_breakpoints, bat.ocv_table_v
     if np.any(np.diff(voc_t) < 0) or n < 2:
-        return s_lo, s_hi
+        return s_lo, s_hi, np.inf
     q = bat.capacity_as
     inner = bp[(bp > lo) & (bp < hi)]
     grid, phi = _soc_grid_energy(bat, s0, 4001)
@@ -210,17 +243,19 @@ def _soc_band(problem, upper_bound_J, passes):
         new_lo[0] = new_hi[0] = s0
         s_lo, s_hi = np.maximum(s_lo, new_lo), np.minimum(s_hi, new_hi)
         s_hi = np.maximum(s_hi, s_lo)  # empty only if no trajectory has J <= the upper bound
-    return s_lo, s_hi
+    return s_lo, s_hi, delta
 
 
-def chemical_energy_bounds(problem, upper_bound_J: float = np.inf):
+def chemical_energy_bounds(problem, upper_bound_J: float = np.inf, e_low=None, e_high=None):
     """(z_lo, z_up): bounds [J] on the chemical energy drawn from the battery before each stage
     (arrays of length N), for every feasible plant trajectory whose objective is at most
     upper_bound_J: the SC gives the bus at most E_0 - E_lo before stage k and takes at most
     E_up - E_term after it, P_chem >= P_B and the loss is at least kappa z^2 / T
     (_chem_floor), and z_N <= J less the least current penalty and wear that so much chemical
     energy costs (_stress_floor; z_up is +inf where upper_bound_J is). soc_band's pin
-    (formulations/convex.md 2c); also the start of a block of the decomposed bound (3b)."""
+    (formulations/convex.md 2c); also the start of a block of the decomposed bound (3b).
+    ``e_low``, ``e_high`` (arrays of shape (N, Z), optional): the SC energy at stage k's start
+    lies in [e_low, e_high] (E_lo, E_up become these); the bounds are then (N, Z) arrays."""
     bat, st, sc = problem.battery, problem.stages, problem.supercapacitor
     n = st.n
     kappa, _ = battery_kappa(bat, bat.soc_min, bat.soc_max)
@@ -229,20 +264,28 @@ def chemical_energy_bounds(problem, upper_bound_J: float = np.inf):
     e_up, e_t = max(sc.energy_upper_j, sc.energy_max_j) + tol_e, terminal_energy(problem)
     w_d = np.concatenate(([0.0], np.cumsum(st.P_D * st.dt)))  # demand before stage k [J]
     t = np.concatenate(([0.0], np.cumsum(st.dt)))
-    z_lo = _chem_floor(w_d[:n] - (e0 - e_lo), t[:n], kappa)
-    z_up = np.full(n, np.inf)
+    w_before, t_before = w_d[:n], t[:n]
+    w_after, t_after = w_d[n] - w_d[:n], t[n] - t[:n]
+    if e_low is not None:
+        e_lo = np.asarray(e_low, dtype=float) - tol_e
+        e_up = np.asarray(e_high, dtype=float) + tol_e
+        w_before, t_before = w_before[:, None], t_before[:, None]
+        w_after, t_after = w_after[:, None], t_after[:, None]
+    z_lo = _chem_floor(w_before - (e0 - e_lo), t_before, kappa)
+    z_up = np.full(np.shape(z_lo), np.inf)
     if np.isfinite(upper_bound_J):
-        tail = _chem_floor(w_d[n] - w_d[:n] - (e_up - e_t), t[n] - t[:n], kappa)
+        tail = _chem_floor(w_after - (e_up - e_t), t_after, kappa)
         stress = _stress_floor(problem)
+        t_before = np.broadcast_to(t_before, np.shape(tail))
         if stress is None:
             z_up = upper_bound_J - tail
         else:
             # z_k + S(z_k, t_k) + tail + S(tail, T - t_k) <= J <= upper_bound_J, S rising in z
-            room = upper_bound_J - tail - stress(tail, t[n] - t[:n])
+            room = upper_bound_J - tail - stress(tail, t_after)
             lo_z, hi_z = np.minimum(room, 0.0), np.maximum(room, 0.0)
             for _ in range(80):  # bisection for the largest z with z + S(z, t_k) <= room
                 mid = 0.5 * (lo_z + hi_z)
-                ok = mid + stress(mid, t[:n]) <= room
+                ok = mid + stress(mid, t_before) <= room
                 lo_z, hi_z = np.where(ok, mid, lo_z), np.where(ok, hi_z, mid)
             z_up = hi_z
     return z_lo, z_up
@@ -275,7 +318,8 @@ def _stress_floor(problem):
         out = c_i * (z / voc_max) ** 2 / dur
         if w > 0.0:
             c = z / (voc_max * q_ah * dur)  # the mean C-rate [1/h]: mean current / Q
-            f_hat = np.max(alpha[:, None] * np.atleast_1d(c)[None, :] + beta[:, None], axis=0)
+            flat = np.atleast_1d(c).ravel()
+            f_hat = np.max(alpha[:, None] * flat[None, :] + beta[:, None], axis=0)
             out = out + k_w * dur * np.maximum(f_hat.reshape(np.shape(c)), 0.0)
         return out
 

@@ -281,21 +281,26 @@ def joint_envelope(problem, samples: int = 1601, eps_w: float = 20.0,
 
 
 def stage_arguments(problem, samples: int, upper_bound_J: float = np.inf, coordinate: str = "sc",
-                    k0: int = 0, k1: int | None = None):  # fmt: skip
+                    k0: int = 0, k1: int | None = None, bands=None):  # fmt: skip
     """What _stage_samples needs for stages k0 .. k1 - 1 (joint_envelope's docstring has the
     model): (x, g, g2_down, g1, floor, per_stage) with the coordinate's samples x, the bus
     power g there, the converter's curvature bounds per sample interval, the least battery
     power of the window [W] and, per stage, (P_D, extra_x, extra_p, p_cut, kappa): the floor's
     kink and the battery's limit as extra samples, the most the battery can deliver on the
-    stage's SoC band [W] and its least R / Voc^2 there [1/W]."""
+    stage's SoC band [W] and its least R / Voc^2 there [1/W]. ``bands`` = (stages, s_lo, s_hi)
+    (arrays of one length): per_stage has one entry per element instead, for that stage on
+    that SoC range (a part of its band; grid_lower_bound's zones)."""
     k1 = problem.n if k1 is None else k1
     bat, st = problem.battery, problem.stages
     conv = problem.powertrain.converter
     p_bp, eta, rated = conv.kernel_args()
     lo = converter_sc_power(-rated, p_bp, eta)
     hi = converter_sc_power(rated, p_bp, eta)
-    s_lo, s_hi = soc_band(problem, upper_bound_J)  # cached per problem and upper bound
-    s_lo, s_hi = s_lo[k0:k1], s_hi[k0:k1]
+    if bands is None:
+        s_lo, s_hi = soc_band(problem, upper_bound_J)  # cached per problem and upper bound
+        stages, s_lo, s_hi = np.arange(k0, k1), s_lo[k0:k1], s_hi[k0:k1]
+    else:
+        stages, s_lo, s_hi = (np.asarray(b) for b in bands)
     kappas = battery_kappa(bat, s_lo, s_hi)[0]
     socs = np.unique(np.concatenate((np.linspace(bat.soc_min, bat.soc_max, 201),
                                      bat.soc_breakpoints)))  # fmt: skip
@@ -339,10 +344,10 @@ def stage_arguments(problem, samples: int, upper_bound_J: float = np.inf, coordi
         g2_down = g2_down * hp * hp + g1 * 2.0 * a_sc
         g1 = g1 * hp
     per_stage = []
-    for s_ in range(k0, k1):
+    for row, s_ in enumerate(stages):
         # F's kink where the battery reaches its floor, x = P_sc(P_D - floor), and the end of
         # what the battery can deliver on the band: min(its power limit, its root 1 / 4 kappa)
-        p_cut = min(pb_max[s_ - k0], 0.25 / kappas[s_ - k0])
+        p_cut = min(pb_max[row], 0.25 / kappas[row])
         extra_p = np.array([p_cut, floor])
         extra_x = np.array([converter_sc_power(min(max(st.P_D[s_] - p, -rated), rated), p_bp,
                                                eta) for p in extra_p])  # fmt: skip
@@ -351,5 +356,5 @@ def stage_arguments(problem, samples: int, upper_bound_J: float = np.inf, coordi
             extra_x = to_coord(extra_x)
         order = np.argsort(extra_x[keep])
         per_stage.append((st.P_D[s_], extra_x[keep][order], extra_p[keep][order], p_cut,
-                          kappas[s_ - k0]))  # fmt: skip
+                          kappas[row]))  # fmt: skip
     return x, g, g2_down, g1, floor, per_stage

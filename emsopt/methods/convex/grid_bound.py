@@ -29,7 +29,7 @@ from numba import njit, prange
 
 from ...errors import EmsoptError
 from ...physics import _sc_voltage, _source_current, _terminal_power
-from .band import battery_kappa, soc_band, terminal_energy
+from .band import battery_kappa, cell_soc_band, terminal_energy
 from .envelope import _stage_samples, stage_arguments
 
 #: SC energy grid points (cells = points - 1)
@@ -38,6 +38,10 @@ GRID_BOUND_POINTS = 401
 GRID_BOUND_SAMPLES = 201
 #: passes (the first with no potential, each further one with the previous pass's values)
 GRID_BOUND_PASSES = 1
+#: zones of cells per stage, each with the battery's SoC band given its SC energy range
+#: (cell_soc_band), at most as many as keep stages x zones x samples <= GRID_BOUND_ZONE_SAMPLES
+GRID_BOUND_ZONES = 16
+GRID_BOUND_ZONE_SAMPLES = 4_000_000
 #: C-rates of the wear's cost minorant (with a wear weight; the fitted C-rates added)
 GRID_BOUND_WEAR_SAMPLES = 401
 #: points="auto": the most pairs of cells the bound may visit (its time grows with them: 1.5 to
@@ -46,6 +50,13 @@ GRID_BOUND_AUTO_PAIRS = 6e7
 GRID_BOUND_AUTO_RANGE = (401, 12801)
 #: the largest stages x cells the bound builds (three float arrays of that size)
 GRID_BOUND_MAX_CELLS = 20_000_000
+#: refinement rounds of the family's bound (sweep.problem_bound)
+GRID_BOUND_REFINE = 1
+#: the grid bound's recipe: part of a family cell's identity, so that a table is not resumed
+#: across a change of it (2: zones of the SoC band, the terminal band, the refinement)
+GRID_BOUND_REVISION = 2
+#: refine rounds run while the bound is more than this far below the upper bound (relative)
+GRID_BOUND_REFINE_GAP = 2e-4
 #: every stage's bound is lowered by this much power [W] times its duration (rounding)
 GRID_BOUND_MARGIN_W = 1e-3
 
@@ -250,25 +261,63 @@ def _part_min(a, b, v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg):
 
 
 @njit(cache=True)
-def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, r_sc, i_max, e,
-               mids, w_next, wp_next, s_next, qg, lg, linear):  # fmt: skip
-    """The bound on the shifted cost from SC energy in [lo_i, hi_i] at a stage's start: the
-    least over the next stage's cells j of the pair's stage bound plus w_next[j] (``linear``:
-    s_next is one value for every cell).
+def _edge(lo, h, hi, cells, i):
+    """Edge i (0 .. cells) of a stage's cells: lo + i h, the last one hi exactly."""
+    return hi if i >= cells else lo + i * h
+
+
+@njit(cache=True)
+def _cell_moves(lo_i, hi_i, cap, r_sc, i_max):
+    """(v, v_lo, xi_lo, xi_hi) of a start cell: its highest and lowest voltage and the SC
+    internal powers the current limit and the real root allow at the highest."""
+    v = _sc_voltage(hi_i, cap)  # the cell's highest voltage: the least SC loss
+    v_lo = _sc_voltage(lo_i, cap)  # its lowest (where the converter's rating binds last)
+    return v, v_lo, -v * i_max, min(v * i_max, v * v / (2.0 * r_sc))
+
+
+@njit(cache=True)
+def _pair(lo_i, hi_i, s_i, lo_j, hi_j, s_j, base, v, v_lo, xi_lo, xi_hi, dt, xs, fs, need, n,
+          c_i, v2, r_sc, qg, lg):  # fmt: skip
+    """The bound on a stage's shifted cost from SC energy in [lo_i, hi_i] at its start to
+    [lo_j, hi_j] at its end (np.inf where no move joins them), plus ``base`` (the potential's
+    constant part and the next values).
 
     The pair's shift is phi_k+1(E') - phi_k(E) = base + ds E - s' dt xi (E' = E - xi dt, ds
     = s' - s, s and s' the two cells' slopes); the least ds E over the start energies that
     the move xi allows (E in the cell and E - xi dt in cell j) is a hinge in xi, so each pair
     is bounded on the two sides of the hinge's kink."""
-    v = _sc_voltage(hi_i, cap)  # the cell's highest voltage: the least SC loss
-    v_lo = _sc_voltage(lo_i, cap)  # its lowest (where the converter's rating binds last)
-    xi_lo = -v * i_max
-    xi_hi = min(v * i_max, v * v / (2.0 * r_sc))
+    a = max((lo_i - hi_j) / dt, xi_lo)
+    b = min((hi_i - lo_j) / dt, xi_hi)
+    if a > b:
+        return np.inf
+    sigma = -s_j * dt
+    ds = s_j - s_i
+    if ds >= 0.0:  # least E: max(lo_i, lo_j + xi dt), the kink at xi = (lo_i - lo_j) / dt
+        kink = (lo_i - lo_j) / dt
+        low = _part_min(a, min(b, kink), v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg,
+                        lg)  # fmt: skip
+        high = _part_min(max(a, kink), b, v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt,
+                         sigma + ds * dt, qg, lg) - ds * dt * kink  # fmt: skip
+        return base + ds * lo_i + min(low, high)
+    # the largest E: min(hi_i, hi_j + xi dt), the kink at (hi_i - hi_j) / dt
+    kink = (hi_i - hi_j) / dt
+    low = _part_min(a, min(b, kink), v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt,
+                    sigma + ds * dt, qg, lg) - ds * dt * kink  # fmt: skip
+    high = _part_min(max(a, kink), b, v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg)
+    return base + ds * hi_i + min(low, high)
+
+
+@njit(cache=True)
+def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, r_sc, i_max,
+               g_lo, g_h, g_hi, cells, w_next, wp_next, s_next, qg, lg, linear):  # fmt: skip
+    """The bound on the shifted cost from SC energy in [lo_i, hi_i] at a stage's start: the
+    least over the next stage's cells j (edges g_lo + j g_h, the last g_hi) of the pair's
+    stage bound plus w_next[j] (``linear``: s_next is one value for every cell)."""
+    v, v_lo, xi_lo, xi_hi = _cell_moves(lo_i, hi_i, cap, r_sc, i_max)
     best = np.inf
-    # the cells a move within [xi_lo, xi_hi] can reach (uniform cells; the exact test below)
-    h = e[1] - e[0]
-    j0 = max(int(np.floor((lo_i - xi_hi * dt - e[0]) / h)) - 1, 0)
-    j1 = min(int(np.ceil((hi_i - xi_lo * dt - e[0]) / h)) + 1, mids.size)
+    # the cells a move within [xi_lo, xi_hi] can reach (the exact test in _pair)
+    j0 = max(int(np.floor((lo_i - xi_hi * dt - g_lo) / g_h)) - 1, 0)
+    j1 = min(int(np.ceil((hi_i - xi_lo * dt - g_lo) / g_h)) + 1, cells)
     if j1 <= j0:
         return best
     # where the potential's slope is one for all cells (the first pass), the least stage cost
@@ -283,7 +332,8 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
         for t in range(j1 - j0):
             j = j0 + t
             ds = s_next[j] - s_i
-            floor_j[t] = (w_next[j] + wp_next[j] - s_next[j] * mids[j] - wp_i + s_i * mid_i
+            mid_j = g_lo + (j + 0.5) * g_h
+            floor_j[t] = (w_next[j] + wp_next[j] - s_next[j] * mid_j - wp_i + s_i * mid_i
                           + min(ds * lo_i, ds * hi_i) + m_all)  # fmt: skip
             if floor_j[t] < floor_j[first - j0]:
                 first = j
@@ -294,51 +344,34 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
         wn = w_next[j]
         if wn == np.inf:
             continue
-        a = max((lo_i - e[j + 1]) / dt, xi_lo)
-        b = min((hi_i - e[j]) / dt, xi_hi)
-        if a > b:
-            continue
-        base = wn + wp_next[j] - s_next[j] * mids[j] - wp_i + s_i * mid_i
-        sigma = -s_next[j] * dt
-        ds = s_next[j] - s_i
-        if ds >= 0.0:  # least E: max(lo_i, lo_j + xi dt), the kink at xi = (lo_i - lo_j) / dt
-            kink = (lo_i - e[j]) / dt
-            low = _part_min(
-                a, min(b, kink), v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg
-            )
-            high = _part_min(max(a, kink), b, v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt,
-                             sigma + ds * dt, qg, lg) - ds * dt * kink  # fmt: skip
-            val = base + ds * lo_i + min(low, high)
-        else:  # the largest E: min(hi_i, hi_j + xi dt), the kink at (hi_i - hi_j) / dt
-            kink = (hi_i - e[j + 1]) / dt
-            low = _part_min(a, min(b, kink), v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt,
-                            sigma + ds * dt, qg, lg) - ds * dt * kink  # fmt: skip
-            high = _part_min(
-                max(a, kink), b, v, v_lo, r_sc, xs, fs, need, n, c_i, v2, dt, sigma, qg, lg
-            )
-            val = base + ds * hi_i + min(low, high)
+        lo_j = _edge(g_lo, g_h, g_hi, cells, j)
+        hi_j = _edge(g_lo, g_h, g_hi, cells, j + 1)
+        mid_j = 0.5 * (lo_j + hi_j)
+        base = wn + wp_next[j] - s_next[j] * mid_j - wp_i + s_i * mid_i
+        val = _pair(lo_i, hi_i, s_i, lo_j, hi_j, s_next[j], base, v, v_lo, xi_lo, xi_hi, dt, xs,
+                    fs, need, n, c_i, v2, r_sc, qg, lg)  # fmt: skip
         if val < best:
             best = val
     return best
 
 
+@njit(cache=True)
+def _row_of(k, i, zones, zone_cells):
+    """The (stage, zone) row of stage k's cell i."""
+    return k * zones + min(i // zone_cells, zones - 1)
+
+
 @njit(parallel=True, cache=True)
-def _backward(e, mids, e0, dt, xs_all, fs_all, need_all, off, cnt, c_i, v2, cap, r_sc, i_max,
-              w_term, wp, s, w, margin_w, qg_all, lg_all):  # fmt: skip
-    """One pass: w[k, i] for k = N .. 1 over the cells, then w[0, 0] from the point e0
-    (qg_all, lg_all: the wear's cost minorant per stage, rows of 0 columns without it)."""
+def _backward(g_lo, g_h, g_hi, e0, dt, xs_all, fs_all, need_all, off, cnt, c_i, v2, cap, r_sc,
+              i_max, w_term, wp, s, w, margin_w, qg_all, lg_all, zones, zone_cells):  # fmt: skip
+    """One pass: w[k, i] for k = N .. 1 over the cells (stage k's: edges g_lo[k] + i g_h[k],
+    the last g_hi[k]), then w[0, 0] from the point e0. The samples of F (xs_all, fs_all,
+    need_all from off, cnt), Voc_max^2 (v2) and the wear's cost minorant (qg_all, lg_all,
+    rows of 0 columns without it) are per (stage, zone) row (_row_of)."""
     nst = dt.size
-    cells = mids.size
+    cells = w.shape[1]
     w[nst, :] = w_term
     for k in range(nst - 1, -1, -1):
-        o, n = off[k], cnt[k]
-        xs = xs_all[o : o + n]
-        fs = fs_all[o : o + n]
-        need = need_all[o : o + max(n - 1, 1)]
-        if n == 0:
-            for i in range(cells):
-                w[k, i] = np.inf
-            continue
         low = margin_w * dt[k]
         linear = True
         for j in range(cells):
@@ -346,15 +379,123 @@ def _backward(e, mids, e0, dt, xs_all, fs_all, need_all, off, cnt, c_i, v2, cap,
                 linear = False
                 break
         if k == 0:
-            w[0, 0] = _row_value(e0, e0, 0.0, 0.0, e0, dt[0], xs, fs, need, n, c_i, v2[0], cap,
-                                 r_sc, i_max, e, mids, w[1], wp[1], s[1], qg_all[0],
-                                 lg_all[0], linear) - low  # fmt: skip
+            o, n = off[0], cnt[0]
+            if n == 0:
+                w[0, 0] = np.inf
+                continue
+            w[0, 0] = _row_value(e0, e0, 0.0, 0.0, e0, dt[0], xs_all[o : o + n],
+                                 fs_all[o : o + n], need_all[o : o + max(n - 1, 1)], n, c_i,
+                                 v2[0], cap, r_sc, i_max, g_lo[1], g_h[1], g_hi[1], cells, w[1],
+                                 wp[1], s[1], qg_all[0], lg_all[0], linear) - low  # fmt: skip
             continue
         for i in prange(cells):
-            w[k, i] = _row_value(e[i], e[i + 1], wp[k, i], s[k, i], mids[i], dt[k], xs, fs,
-                                 need, n, c_i, v2[k], cap, r_sc, i_max, e, mids, w[k + 1],
-                                 wp[k + 1], s[k + 1], qg_all[k], lg_all[k],
+            r = _row_of(k, i, zones, zone_cells)
+            o, n = off[r], cnt[r]
+            if n == 0:
+                w[k, i] = np.inf
+                continue
+            lo_i = _edge(g_lo[k], g_h[k], g_hi[k], cells, i)
+            hi_i = _edge(g_lo[k], g_h[k], g_hi[k], cells, i + 1)
+            w[k, i] = _row_value(lo_i, hi_i, wp[k, i], s[k, i], 0.5 * (lo_i + hi_i), dt[k],
+                                 xs_all[o : o + n], fs_all[o : o + n],
+                                 need_all[o : o + max(n - 1, 1)], n, c_i, v2[r], cap, r_sc,
+                                 i_max, g_lo[k + 1], g_h[k + 1], g_hi[k + 1], cells, w[k + 1],
+                                 wp[k + 1], s[k + 1], qg_all[r], lg_all[r],
                                  linear) - low  # fmt: skip
+
+
+@njit(parallel=True, cache=True)
+def _forward(g_lo, g_h, g_hi, e0, dt, xs_all, fs_all, need_all, off, cnt, c_i, v2, cap, r_sc,
+             i_max, wp, s, f, margin_w, qg_all, lg_all, zones, zone_cells):  # fmt: skip
+    """The forward pass of _backward: f[k, j] bounds the shifted cost of every trajectory from
+    the start to SC energy in cell j at stage k's start (k = 1 .. N), so that f[k, i] +
+    w[k, i] bounds the objective of every trajectory through the cell. Where the potential's
+    slope is one for all of stage k + 1's cells, the least stage cost over every move from a
+    start cell (m_all) bounds its pairs from below, and a pair whose bound is no better than
+    the best value found is left out (as _row_value does)."""
+    nst = dt.size
+    cells = f.shape[1]
+    e_top = np.max(g_hi)
+    _, _, xi_lo_all, xi_hi_all = _cell_moves(e_top, e_top, cap, r_sc, i_max)
+    m_all = np.empty(cells)
+    for k in range(nst):
+        low = margin_w * dt[k]
+        linear = k > 0
+        for j in range(cells):
+            if s[k + 1, j] != s[k + 1, 0]:
+                linear = False
+                break
+        if linear:
+            for i in prange(cells):
+                m_all[i] = np.inf
+                r = _row_of(k, i, zones, zone_cells)
+                o, n = off[r], cnt[r]
+                if n == 0 or f[k, i] == np.inf:
+                    continue
+                lo_i = _edge(g_lo[k], g_h[k], g_hi[k], cells, i)
+                hi_i = _edge(g_lo[k], g_h[k], g_hi[k], cells, i + 1)
+                v, v_lo, xi_lo, xi_hi = _cell_moves(lo_i, hi_i, cap, r_sc, i_max)
+                m_all[i] = _part_min(xi_lo, xi_hi, v, v_lo, r_sc, xs_all[o : o + n],
+                                     fs_all[o : o + n], need_all[o : o + max(n - 1, 1)], n,
+                                     c_i, v2[r], dt[k], -s[k + 1, 0] * dt[k], qg_all[r],
+                                     lg_all[r])  # fmt: skip
+        for j in prange(cells):
+            best = np.inf
+            lo_j = _edge(g_lo[k + 1], g_h[k + 1], g_hi[k + 1], cells, j)
+            hi_j = _edge(g_lo[k + 1], g_h[k + 1], g_hi[k + 1], cells, j + 1)
+            mid_j = 0.5 * (lo_j + hi_j)
+            wpj, sj = wp[k + 1, j], s[k + 1, j]
+            if k == 0:
+                o, n = off[0], cnt[0]
+                if n > 0:
+                    v, v_lo, xi_lo, xi_hi = _cell_moves(e0, e0, cap, r_sc, i_max)
+                    best = _pair(e0, e0, 0.0, lo_j, hi_j, sj, wpj - sj * mid_j, v, v_lo, xi_lo,
+                                 xi_hi, dt[0], xs_all[o : o + n], fs_all[o : o + n],
+                                 need_all[o : o + max(n - 1, 1)], n, c_i, v2[0], r_sc,
+                                 qg_all[0], lg_all[0])  # fmt: skip
+                f[1, j] = best - low
+                continue
+            # the start cells a move can join to cell j (the exact test in _pair)
+            i0 = max(int(np.floor((lo_j + xi_lo_all * dt[k] - g_lo[k]) / g_h[k])) - 1, 0)
+            i1 = min(int(np.ceil((hi_j + xi_hi_all * dt[k] - g_lo[k]) / g_h[k])) + 1, cells)
+            if i1 <= i0:
+                f[k + 1, j] = np.inf
+                continue
+            floor_i = np.full(i1 - i0, -np.inf)
+            first = i0
+            if linear:
+                for t in range(i1 - i0):
+                    i = i0 + t
+                    lo_i = _edge(g_lo[k], g_h[k], g_hi[k], cells, i)
+                    hi_i = _edge(g_lo[k], g_h[k], g_hi[k], cells, i + 1)
+                    ds = sj - s[k, i]
+                    floor_i[t] = (f[k, i] + wpj - sj * mid_j - wp[k, i]
+                                  + s[k, i] * 0.5 * (lo_i + hi_i)
+                                  + min(ds * lo_i, ds * hi_i) + m_all[i])  # fmt: skip
+                    if floor_i[t] < floor_i[first - i0]:
+                        first = i
+            for t in range(-1, i1 - i0):
+                i = first if t < 0 else i0 + t
+                if (t >= 0 and i == first) or floor_i[i - i0] >= best:
+                    continue
+                fi = f[k, i]
+                if fi == np.inf:
+                    continue
+                r = _row_of(k, i, zones, zone_cells)
+                o, n = off[r], cnt[r]
+                if n == 0:
+                    continue
+                lo_i = _edge(g_lo[k], g_h[k], g_hi[k], cells, i)
+                hi_i = _edge(g_lo[k], g_h[k], g_hi[k], cells, i + 1)
+                v, v_lo, xi_lo, xi_hi = _cell_moves(lo_i, hi_i, cap, r_sc, i_max)
+                base = fi + wpj - sj * mid_j - wp[k, i] + s[k, i] * 0.5 * (lo_i + hi_i)
+                val = _pair(lo_i, hi_i, s[k, i], lo_j, hi_j, sj, base, v, v_lo, xi_lo, xi_hi,
+                            dt[k], xs_all[o : o + n], fs_all[o : o + n],
+                            need_all[o : o + max(n - 1, 1)], n, c_i, v2[r], r_sc, qg_all[r],
+                            lg_all[r])  # fmt: skip
+                if val < best:
+                    best = val
+            f[k + 1, j] = best - low
 
 
 def _slopes(phi, mids):
@@ -434,14 +575,21 @@ def auto_points(problem) -> int:
     formulations/grid_bound.md)."""
     plant = problem.plant
     window = plant.energy_upper_j - plant.energy_min_j
-    v = _sc_voltage(plant.energy_upper_j, plant.capacitance_f)
-    span = (min(v * plant.sc_max_current_a, v * v / (2.0 * plant.esr_ohm))
-            + v * plant.sc_max_current_a)  # fmt: skip
+    span = _move_span(problem)
     share = float(np.sum(np.minimum(1.0, span * np.asarray(problem.stages.dt) / window)))
     lo, hi = GRID_BOUND_AUTO_RANGE
     cells = (GRID_BOUND_AUTO_PAIRS / max(share, 1e-12)) ** 0.5
     points = int(min(max(cells + 1.0, lo), hi, GRID_BOUND_MAX_CELLS / (problem.n + 1) + 1))
     return max(points - (1 - points % 2), 3)
+
+
+def _move_span(problem) -> float:
+    """The width [W] of the SC internal power's range at the window's top voltage (current
+    limit and real root): a stage of duration dt joins cells within span dt of each other."""
+    plant = problem.plant
+    v = _sc_voltage(plant.energy_upper_j, plant.capacitance_f)
+    return (min(v * plant.sc_max_current_a, v * v / (2.0 * plant.esr_ohm))
+            + v * plant.sc_max_current_a)  # fmt: skip
 
 
 def check_points(name: str, value, allow_zero: bool = True):
@@ -476,7 +624,8 @@ def _multipliers(problem):
 
 
 def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GRID_BOUND_SAMPLES,
-                     passes: int = GRID_BOUND_PASSES, upper_bound_J: float | None = None):  # fmt: skip
+                     passes: int = GRID_BOUND_PASSES, upper_bound_J: float | None = None,
+                     refine: int = 0):  # fmt: skip
     """A certified lower bound [J] on the objective of every feasible policy by DP over cells
     of SC energy (module docstring; formulations/grid_bound.md).
 
@@ -494,8 +643,15 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
         DP passes, each with the previous one's values as the potential, 1 .. 10.
     upper_bound_J : float, optional
         The objective of a known feasible trajectory [J]: the battery's SoC band is that of the
-        trajectories no worse (soc_band). Default: the relaxation alone's plan
-        (plan_upper_bound).
+        trajectories no worse (soc_band), and the refinement keeps the cells such trajectories
+        can pass through. Default: the relaxation alone's plan (plan_upper_bound);
+        known_upper_bound gives a better one.
+    refine : int, default 0
+        Rounds of refinement, 0 .. 5: a forward pass bounds the cost of every trajectory
+        through each cell, the cells no trajectory as good as upper_bound_J passes through are
+        left out, and the DP runs again on cells over what is left at each stage (as many as
+        GRID_BOUND_AUTO_PAIRS pairs allow). A round runs only while the bound is more than
+        GRID_BOUND_REFINE_GAP (relative) below upper_bound_J.
 
     Returns
     -------
@@ -510,12 +666,11 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
         Where the relaxation alone, solved for the SoC band's trajectory, proves the problem
         infeasible.
     """
-    from .relaxation import plan_upper_bound
-
     points = check_points("grid_lower_bound: points", points, allow_zero=False)
     if points == "auto":
         points = auto_points(problem)
-    for name, val, lo_, hi_ in (("samples", samples, 3, 100_001), ("passes", passes, 1, 10)):
+    for name, val, lo_, hi_ in (("samples", samples, 3, 100_001), ("passes", passes, 1, 10),
+                                ("refine", refine, 0, 5)):  # fmt: skip
         if not isinstance(val, (int, np.integer)) or not lo_ <= val <= hi_:
             raise EmsoptError(f"grid_lower_bound: {name} must be an integer in [{lo_}, {hi_}], "
                               f"got {val!r}")  # fmt: skip
@@ -526,63 +681,215 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
             f"grid_lower_bound: {n_st} stages x {cells} cells exceed the limit of "
             f"{GRID_BOUND_MAX_CELLS} (GRID_BOUND_MAX_CELLS); use fewer points"
         )
-    key = ("grid_lower_bound", points, samples, passes, upper_bound_J)
+    key = ("grid_lower_bound", points, samples, passes, upper_bound_J, refine)
     if key in problem.cache:
         return problem.cache[key]
-    j_ub = plan_upper_bound(problem) if upper_bound_J is None else float(upper_bound_J)
-    x, g, g2_down, g1, floor, per_stage = stage_arguments(problem, samples, j_ub)
-    size = x.size + 2
-    xs_all = np.empty(n_st * size)
-    fs_all = np.empty(n_st * size)
-    ps = np.empty(size)
-    need_all = np.empty(n_st * size)
-    off = np.arange(n_st, dtype=np.int64) * size
-    cnt = np.zeros(n_st, dtype=np.int64)
-    for k, (p_d, extra_x, extra_p, p_cut, kappa) in enumerate(per_stage):
-        o = off[k]
-        cnt[k] = _stage_samples(x, g, g2_down, g1, p_d, extra_x, extra_p, floor, p_cut, kappa,
-                                xs_all[o:o + size], fs_all[o:o + size], ps,
-                                need_all[o:o + size])  # fmt: skip
-    bat = problem.battery
-    s_lo, s_hi = soc_band(problem, j_ub)
-    v2 = battery_kappa(bat, s_lo[:n_st], s_hi[:n_st])[1] ** 2
-    if problem.wear_weight_j_per_pct > 0.0:
-        qg, lg = _wear_cost_minorant(problem, np.sqrt(v2), GRID_BOUND_WEAR_SAMPLES)
-    else:
-        qg = lg = np.zeros((n_st, 0))
-    plant = problem.plant
-    e = np.linspace(plant.energy_min_j, plant.energy_upper_j, points)
-    mids = 0.5 * (e[1:] + e[:-1])
-    e_term = terminal_energy(problem) if problem.terminal_sc != "free" else -np.inf
-    w_term = np.where(e[1:] >= e_term, 0.0, np.inf)
-    dt = np.asarray(problem.stages.dt, dtype=float)
-    wp = np.zeros((n_st + 1, cells))
-    s = np.zeros((n_st + 1, cells))
-    w = np.empty((n_st + 1, cells))
+    grid = _GridProblem(problem, points, samples, upper_bound_J)
     # the first pass's potential: -|multiplier| of the SC energy balance that defines E_k in the
     # default bound's program (else the relaxation alone's), times E: the marginal value of SC
     # energy along the route
     lam = _multipliers(problem)
-    if lam is not None:
-        idx = np.clip(np.arange(n_st + 1) - 1, 0, lam.size - 1)
-        s[1:n_st] = -lam[idx[1:n_st], None]
-        wp[1:n_st] = s[1:n_st] * mids[None, :]
-    best = -np.inf
+    wp, s = grid.zero_potential() if lam is None else grid.linear_potential(-lam)
+    best, kept = -np.inf, None
     for _ in range(passes):
-        _backward(e, mids, float(problem.e_sc_initial), dt, xs_all, fs_all, need_all, off, cnt,
-                  float(problem.current_weight), v2, float(plant.capacitance_f), float(plant.esr_ohm),
-                  float(plant.sc_max_current_a), w_term, wp, s, w, GRID_BOUND_MARGIN_W, qg,
-                  lg)  # fmt: skip
-        value = float(w[0, 0])
+        value, phi = grid.run(wp, s)
         if not np.isfinite(value):
             best = value if value == np.inf else best
             break
-        best = max(best, value)
-        phi = wp + w
-        phi[0] = 0.0
-        phi[n_st] = 0.0
-        s = _slopes(phi, mids)
-        wp = np.where(np.isfinite(phi), phi, 0.0)
-        s = np.where(np.isfinite(s), s, 0.0)
+        if value > best:
+            best, kept = value, (wp, s, phi)
+        wp, s = grid.potential_of(phi)
+    j_ub = grid.j_ub
+    for _ in range(refine):
+        room = j_ub - best if kept is not None and np.isfinite(j_ub) else 0.0
+        if room <= GRID_BOUND_REFINE_GAP * abs(best):
+            break
+        lo, hi = grid.kept_bands(*kept, j_ub)
+        grid.set_bands(lo, hi, _refined_cells(problem, lo, hi, grid.cells))
+        wp, s = grid.zero_potential() if lam is None else grid.linear_potential(-lam)
+        value, phi = grid.run(wp, s)
+        if not np.isfinite(value):
+            best = max(best, value)
+            break
+        if value > best:
+            best = value
+        kept = (wp, s, phi)
     problem.cache[key] = best
     return best
+
+
+def known_upper_bound(problem) -> float:
+    """The least objective [J] of two feasible plant trajectories: the relaxation alone's plan
+    (plan_upper_bound) and dp's (its defaults); np.inf where neither is feasible. An upper
+    bound on the optimum, for grid_lower_bound's SoC band and refinement (the family's bound,
+    sweep.problem_bound)."""
+    from ...solve import solve
+    from .relaxation import plan_upper_bound
+
+    best = plan_upper_bound(problem)
+    try:
+        res = solve(problem, "dp")
+    except EmsoptError:  # dp found no path: the relaxation's plan alone
+        return best
+    return min(best, res.objective_J) if res.feasible else best
+
+
+def _refined_cells(problem, lo, hi, cells: int) -> int:
+    """Cells per stage over the bands [lo[k], hi[k]]: as many as GRID_BOUND_AUTO_PAIRS pairs
+    allow (auto_points' count with each stage's band for the window), within
+    GRID_BOUND_AUTO_RANGE, GRID_BOUND_MAX_CELLS and at least 2."""
+    span = _move_span(problem)
+    band = np.maximum(np.asarray(hi) - np.asarray(lo), 1e-9)[1:]
+    share = float(np.sum(np.minimum(1.0, span * np.asarray(problem.stages.dt) / band)))
+    want = (GRID_BOUND_AUTO_PAIRS / max(share, 1e-12)) ** 0.5
+    top = min(GRID_BOUND_AUTO_RANGE[1] - 1, GRID_BOUND_MAX_CELLS // (problem.n + 1))
+    return int(max(2, min(want, top)))
+
+
+class _GridProblem:
+    """The arrays of one grid bound (cells, each stage's samples of F, the wear's minorant),
+    built once; :meth:`run` is one DP pass under a potential (wp, s: its value at each cell's
+    mid and its slope there, rows 0 .. N), any potential giving a bound."""
+
+    def __init__(self, problem, points, samples, upper_bound_J, zones=GRID_BOUND_ZONES):
+        from .relaxation import plan_upper_bound
+
+        self.problem = problem
+        n_st = self.n = problem.n
+        self.cells = points - 1
+        self.samples = samples
+        self.j_ub = plan_upper_bound(problem) if upper_bound_J is None else float(upper_bound_J)
+        self.zones_wanted = int(zones)
+        self._zones(self.zones_wanted)
+        plant = problem.plant
+        self.dt = np.asarray(problem.stages.dt, dtype=float)
+        self.e_term = terminal_energy(problem) if problem.terminal_sc != "free" else -np.inf
+        lo, hi = float(plant.energy_min_j), float(plant.energy_upper_j)
+        bottom = np.full(n_st + 1, lo)
+        # the route's end: every feasible trajectory ends at or above the terminal target, so
+        # the last stage's cells start there (a cell across it would let the last move end
+        # below it at the potential's price)
+        bottom[n_st] = min(max(lo, self.e_term), hi)
+        self.set_bands(bottom, np.full(n_st + 1, hi))
+
+    def set_bands(self, lo, hi, cells=None):
+        """Stage k's cells: ``cells`` (default: as many as now) of equal width over [lo[k],
+        hi[k]] (k = 0 .. N; stage 0's start is the point E_0 whatever its band), and each
+        zone's samples of F, SoC band (cell_soc_band: the battery's SoC given the SC energy
+        range) and wear minorant."""
+        if cells is not None and cells != self.cells:
+            self.cells = int(cells)
+            self._zones(self.zones_wanted)
+        self.g_lo = np.ascontiguousarray(lo, dtype=float)
+        self.g_hi = np.ascontiguousarray(hi, dtype=float)
+        self.g_h = (self.g_hi - self.g_lo) / self.cells
+        idx = np.arange(self.cells + 1)
+        edges = self.g_lo[:, None] + idx[None, :] * self.g_h[:, None]
+        edges[:, -1] = self.g_hi
+        self.edges = edges
+        self.mids = 0.5 * (edges[:, 1:] + edges[:, :-1])
+        self.w_term = np.where(edges[-1, 1:] >= self.e_term, 0.0, np.inf)
+        self._build_rows()
+
+    def _zones(self, zones):
+        """Zones of cells with a SoC band each: as many as GRID_BOUND_ZONE_SAMPLES allows."""
+        size = self.samples + 8  # the samples, the converter's kinks and the stage's extra two
+        fit = int(GRID_BOUND_ZONE_SAMPLES // max(self.n * size, 1))
+        zones = max(1, min(int(zones), self.cells, fit))
+        self.zone_cells = -(-self.cells // zones)  # cells per zone (the last may have fewer)
+        self.zones = -(-self.cells // self.zone_cells)
+
+    def kept_bands(self, wp, s, phi, j_ub):
+        """(lo, hi): per stage the SC energies of the cells some trajectory with objective at
+        most j_ub can pass through, by the forward pass under the potential (wp, s) and the
+        values phi = wp + w of the backward one (f + w bounds every trajectory through the
+        cell; stage 0 keeps its band)."""
+        f = self.forward(wp, s)
+        through = f + (phi - wp)
+        keep = through <= j_ub + GRID_BOUND_MARGIN_W * float(np.sum(self.dt)) + 1e-9 * abs(j_ub)
+        lo, hi = self.g_lo.copy(), self.g_hi.copy()
+        for k in range(1, self.n + 1):
+            idx = np.flatnonzero(keep[k])
+            if idx.size:
+                lo[k], hi[k] = self.edges[k, idx[0]], self.edges[k, idx[-1] + 1]
+        return lo, hi
+
+    def _build_rows(self):
+        """The samples of F, Voc_max^2 and the wear's minorant per (stage, zone) row k Z + z."""
+        problem, n_st, nz = self.problem, self.n, self.zones
+        first = np.minimum(np.arange(nz) * self.zone_cells, self.cells)
+        last = np.minimum(first + self.zone_cells, self.cells)
+        e_low = self.edges[:n_st][:, first]
+        e_high = self.edges[:n_st][:, last]
+        s_lo, s_hi = cell_soc_band(problem, self.j_ub, e_low, e_high)
+        stages = np.repeat(np.arange(n_st), nz)
+        s_lo, s_hi = s_lo.ravel(), s_hi.ravel()
+        x, g, g2_down, g1, floor, per_row = stage_arguments(problem, self.samples, self.j_ub,
+                                                            bands=(stages, s_lo, s_hi))  # fmt: skip
+        rows = n_st * nz
+        size = x.size + 2
+        self.xs_all = np.empty(rows * size)
+        self.fs_all = np.empty(rows * size)
+        ps = np.empty(size)
+        self.need_all = np.empty(rows * size)
+        self.off = np.arange(rows, dtype=np.int64) * size
+        self.cnt = np.zeros(rows, dtype=np.int64)
+        for r, (p_d, extra_x, extra_p, p_cut, kappa) in enumerate(per_row):
+            o = self.off[r]
+            self.cnt[r] = _stage_samples(x, g, g2_down, g1, p_d, extra_x, extra_p, floor, p_cut,
+                                         kappa, self.xs_all[o:o + size], self.fs_all[o:o + size],
+                                         ps, self.need_all[o:o + size])  # fmt: skip
+        self.v2 = battery_kappa(problem.battery, s_lo, s_hi)[1] ** 2
+        if problem.wear_weight_j_per_pct > 0.0:
+            self.qg, self.lg = _wear_cost_minorant(problem, np.sqrt(self.v2),
+                                                   GRID_BOUND_WEAR_SAMPLES)  # fmt: skip
+        else:
+            self.qg = self.lg = np.zeros((rows, 0))
+
+    def zero_potential(self):
+        """(wp, s): the potential 0."""
+        return np.zeros((self.n + 1, self.cells)), np.zeros((self.n + 1, self.cells))
+
+    def linear_potential(self, slopes):
+        """(wp, s): phi_k(E) = slopes[k - 1] E at k = 1 .. N - 1 (slopes per stage; 0 at the
+        route's ends)."""
+        wp, s = self.zero_potential()
+        n_st = self.n
+        idx = np.clip(np.arange(n_st + 1) - 1, 0, slopes.size - 1)
+        s[1:n_st] = slopes[idx[1:n_st], None]
+        wp[1:n_st] = s[1:n_st] * self.mids[1:n_st]
+        return wp, s
+
+    def potential_of(self, phi):
+        """(wp, s): a potential through the values phi at the cells' mids (0 at the route's ends
+        and where phi is not finite), its slopes the mean of the differences (_slopes)."""
+        phi = np.array(phi, dtype=float)
+        phi[0] = 0.0
+        phi[self.n] = 0.0
+        s = _slopes(phi, self.mids)
+        return np.where(np.isfinite(phi), phi, 0.0), np.where(np.isfinite(s), s, 0.0)
+
+    def run(self, wp, s):
+        """One DP pass under the potential (wp, s): (the bound [J], phi = wp + w, the shifted
+        values' bound plus the potential at every cell)."""
+        problem, plant = self.problem, self.problem.plant
+        w = np.empty((self.n + 1, self.cells))
+        _backward(self.g_lo, self.g_h, self.g_hi, float(problem.e_sc_initial), self.dt,
+                  self.xs_all, self.fs_all, self.need_all, self.off, self.cnt,
+                  float(problem.current_weight), self.v2, float(plant.capacitance_f),
+                  float(plant.esr_ohm), float(plant.sc_max_current_a), self.w_term, wp, s, w,
+                  GRID_BOUND_MARGIN_W, self.qg, self.lg, self.zones,
+                  self.zone_cells)  # fmt: skip
+        return float(w[0, 0]), wp + w
+
+    def forward(self, wp, s):
+        """The forward pass under the same potential: f[k, i] (k = 1 .. N; row 0 unused)."""
+        problem, plant = self.problem, self.problem.plant
+        f = np.full((self.n + 1, self.cells), np.inf)
+        _forward(self.g_lo, self.g_h, self.g_hi, float(problem.e_sc_initial), self.dt,
+                 self.xs_all, self.fs_all, self.need_all, self.off, self.cnt,
+                 float(problem.current_weight), self.v2, float(plant.capacitance_f),
+                 float(plant.esr_ohm), float(plant.sc_max_current_a), wp, s, f,
+                 GRID_BOUND_MARGIN_W, self.qg, self.lg, self.zones,
+                 self.zone_cells)  # fmt: skip
+        return f
