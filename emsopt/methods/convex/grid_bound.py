@@ -308,6 +308,15 @@ def _pair(lo_i, hi_i, s_i, lo_j, hi_j, s_j, base, v, v_lo, xi_lo, xi_hi, dt, xs,
 
 
 @njit(cache=True)
+def _candidate(t, first, base, floors, best):
+    """(index, skip): a row's t-th pair to bound (t = -1: ``first``, the one whose floor is
+    least; then base + t in order), to be skipped where it is ``first`` again or its floor is
+    no better than the best value found."""
+    j = first if t < 0 else base + t
+    return j, (t >= 0 and j == first) or floors[j - base] >= best
+
+
+@njit(cache=True)
 def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, r_sc, i_max,
                g_lo, g_h, g_hi, cells, w_next, wp_next, s_next, qg, lg, linear):  # fmt: skip
     """The bound on the shifted cost from SC energy in [lo_i, hi_i] at a stage's start: the
@@ -338,8 +347,8 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
             if floor_j[t] < floor_j[first - j0]:
                 first = j
     for t in range(-1, j1 - j0):
-        j = first if t < 0 else j0 + t
-        if (t >= 0 and j == first) or floor_j[j - j0] >= best:
+        j, skip = _candidate(t, first, j0, floor_j, best)
+        if skip:
             continue
         wn = w_next[j]
         if wn == np.inf:
@@ -475,8 +484,8 @@ def _forward(g_lo, g_h, g_hi, e0, dt, xs_all, fs_all, need_all, off, cnt, c_i, v
                     if floor_i[t] < floor_i[first - i0]:
                         first = i
             for t in range(-1, i1 - i0):
-                i = first if t < 0 else i0 + t
-                if (t >= 0 and i == first) or floor_i[i - i0] >= best:
+                i, skip = _candidate(t, first, i0, floor_i, best)
+                if skip:
                     continue
                 fi = f[k, i]
                 if fi == np.inf:
