@@ -3,6 +3,7 @@ against the convex bound, on the problem family and with the battery wear.
 
     python benchmarks/bench_grid_bound.py [--seeds 0:40] [--points 801,1601]
                                           [--scenario bus-sort2] [--weights 0,1,10,100]
+                                          [--passes 1,2]
 
 Part 1, the family (issue 12): per seed the best of dp and ecms (the best method's objective,
 each run in the plant), the convex bound and the grid bound at each number of points; printed:
@@ -82,7 +83,7 @@ def family(seeds, points):
               f"{tighter} of {len(rows)}; its time {t.sum():.1f} s in all, max {t.max():.2f} s")  # fmt: skip
 
 
-def wear(scenario, weights, points):
+def wear(scenario, weights, points, passes=(1,)):
     base = emsopt.load_scenario(scenario).problem()
     w0 = economic_wear_weight(base.battery)
     print(f"{scenario}: dp's gap to the bound at w = factor x {w0:.3g} J/% (economic)")
@@ -92,10 +93,12 @@ def wear(scenario, weights, points):
         dp = emsopt.solve(problem, "dp").objective_J
         line = f"  {f:g}x: convex {_gap(dp, convex):.3f} %"
         for pts in points:
-            t0 = time.perf_counter()
-            grid = grid_lower_bound(problem, points=pts)
-            line += (f", max(convex, grid {pts}) {_gap(dp, max(convex, grid)):.3f} % "
-                     f"({time.perf_counter() - t0:.1f} s)")  # fmt: skip
+            for n in passes:
+                t0 = time.perf_counter()
+                grid = grid_lower_bound(problem, points=pts, passes=n)
+                line += (f", max(convex, grid {pts}, {n} pass{'es' if n > 1 else ''}) "
+                         f"{_gap(dp, max(convex, grid)):.3f} % "
+                         f"({time.perf_counter() - t0:.1f} s)")  # fmt: skip
         print(line, flush=True)
 
 
@@ -107,13 +110,19 @@ def main():
     ap.add_argument("--scenario", default="bus-sort2")
     ap.add_argument("--weights", default="0,1,3,10,30,100")
     ap.add_argument("--skip-family", action="store_true")
+    ap.add_argument("--passes", default="1,2", help="passes of the wear's grid bounds")
     args = ap.parse_args()
     points = [int(p) for p in args.points.split(",")]
     print(f"{time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
           f"numba threads {numba.get_num_threads()}")  # fmt: skip
     if not args.skip_family:
         family(parse_seeds(args.seeds), points)
-    wear(args.scenario, [float(w) for w in args.weights.split(",")], points[:1])
+    wear(
+        args.scenario,
+        [float(w) for w in args.weights.split(",")],
+        points[:1],
+        [int(n) for n in args.passes.split(",")],
+    )
 
 
 if __name__ == "__main__":

@@ -29,6 +29,10 @@ from .errors import InvalidParameterError
 DEFAULT_METHODS = ("dp", "aecms", "convex")
 #: The runs whose decisions do not depend on the wear weight: run once, drawn as points.
 BASELINES = ("battery_only_no_regen", "battery_only", "moving_average")
+#: passes of the grid bound at each weight (grid_points): the second takes the first's values
+#: as its potential, which halves dp's gap above it at 10 to 100 times the economic weight on
+#: bus-sort2 (formulations/grid_bound.md)
+GRID_PASSES = 2
 #: The default weights, as multiples of the economic weight (ageing.economic_wear_weight).
 DEFAULT_WEIGHTS = ("0", "1x", "3x", "10x", "30x", "100x")
 MAX_WEIGHTS = 50  # weights at most in one call (each is one bound and one run per method)
@@ -321,10 +325,11 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
     grid_points : int or "auto", default 0
         With a number of SC energy points (3 to 100 001, or "auto"), LB(w) is the larger of the convex
         bound and the grid bound on that many points (``methods.convex.grid_lower_bound``,
-        formulations/grid_bound.md), which sees the wear's nonconvexity in the current that the
-        convex bound cannot: on bus-sort2 at 100 times the economic weight dp is 8.1 % above
-        the convex bound and 0.94 % above the grid bound on 801 points (a few seconds a
-        weight there, longer on long routes). 0: the convex bound alone.
+        formulations/grid_bound.md; GRID_PASSES passes), which sees the wear's nonconvexity
+        in the current that the convex bound cannot: on bus-sort2 at 10 / 100 times the
+        economic weight dp is 6.8 / 8.1 % above the convex bound and 0.15 / 0.35 % above the
+        grid bound on 801 points (about 17 s a weight there, longer on long routes). 0: the
+        convex bound alone.
     **per_method_options : dict
         Method name -> its options dict, e.g. ``dp={"grid_points": 2001}``.
 
@@ -382,7 +387,7 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
         try:
             lb = lower_bound(pw, joint=bool(joint_bound))
             if grid_points:
-                lb = max(lb, grid_lower_bound(pw, points=grid_points))
+                lb = max(lb, grid_lower_bound(pw, points=grid_points, passes=GRID_PASSES))
         except Exception as exc:  # the frontier keeps the other weights' lines
             import warnings
 
