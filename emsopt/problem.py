@@ -50,12 +50,12 @@ class ProblemCache:
                           "(ecms's first guess)",
         "convex_sc_dual_stages": "the same multipliers per stage (ecms's costate shape)",
         "soc_band": "(J_ub, passes): the battery SoC band of the trajectories no worse than "
-                    "J_ub",
+                    "J_ub, and its last pass's delta [J]",
         "joint_envelope": "(samples, eps, J_ub, coordinate, k0, k1): the envelope's lines of "
                           "stages k0 .. k1 - 1",
         "converter_majorant": "the converter's concave majorant (convex.converter_majorant)",
-        "grid_lower_bound": "(points, samples, passes, J_ub): the bound by DP over cells of SC "
-                            "energy [J] (convex.grid_lower_bound)",
+        "grid_lower_bound": "(points, samples, passes, J_ub, refine): the bound by DP over "
+                            "cells of SC energy [J] (convex.grid_lower_bound)",
     }  # fmt: skip
 
     def __init__(self):
