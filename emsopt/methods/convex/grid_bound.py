@@ -20,6 +20,13 @@ phi_0(E_0), so the bound holds for every phi), linear on each cell: the first pa
 (the marginal value of SC energy), so that what a move within a cell pair changes in the
 stage's cost is paid back by the potential to first order; each further pass takes the value
 function the previous pass found. Every pass gives a bound; the largest is returned.
+
+The cells of each stage are grouped into zones, each with the battery's SoC band of the
+trajectories whose SC energy lies in it (band.cell_soc_band), and the last stage's cells start
+at the terminal target. A refinement round (``refine``) bounds every trajectory through each
+cell by a forward and a backward pass, keeps the cells some trajectory as good as a known one
+(upper_bound_J) can pass through, and cuts what is kept at each stage into new cells: the
+optimum's trajectory passes only there, so the DP over them still bounds the optimum.
 """
 
 from __future__ import annotations
