@@ -12,8 +12,9 @@ bound) with the convex bound alone and with the larger of the two, median and ma
 the grid bound's time. Every grid bound is checked below the best objective.
 
 Part 2, the wear (issue 16): on ``--scenario`` at the weights (times the economic weight of
-its battery), dp's gap to the convex bound and to the larger of the two, and the grid bound's
-time. One core for numba's threads is not forced: the machine's (2 here).
+its battery), dp's gap to the convex bound and to the larger of the two (the grid bound with
+``--passes``, its SoC band that of the trajectories no worse than dp's, as emsopt.pareto
+takes it), and the grid bound's time. One core for numba's threads is not forced: the machine's (2 here).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from emsopt.ageing import economic_wear_weight
 from emsopt.errors import EmsoptError
 from emsopt.family import parse_seeds, random_problem
 from emsopt.methods.convex import grid_lower_bound, lower_bound
+from emsopt.methods.convex.relaxation import plan_upper_bound
 
 
 def _best(problem, methods=("dp", "ecms")):
@@ -91,11 +93,12 @@ def wear(scenario, weights, points, passes=(1,)):
         problem = dataclasses.replace(base, wear_weight_j_per_pct=f * w0)
         convex = lower_bound(problem)
         dp = emsopt.solve(problem, "dp").objective_J
+        j_ub = min(plan_upper_bound(problem), dp)  # as emsopt.pareto: the best feasible run
         line = f"  {f:g}x: convex {_gap(dp, convex):.3f} %"
         for pts in points:
             for n in passes:
                 t0 = time.perf_counter()
-                grid = grid_lower_bound(problem, points=pts, passes=n)
+                grid = grid_lower_bound(problem, points=pts, passes=n, upper_bound_J=j_ub)
                 line += (f", max(convex, grid {pts}, {n} pass{'es' if n > 1 else ''}) "
                          f"{_gap(dp, max(convex, grid)):.3f} % "
                          f"({time.perf_counter() - t0:.1f} s)")  # fmt: skip

@@ -29,10 +29,10 @@ from .errors import InvalidParameterError
 DEFAULT_METHODS = ("dp", "aecms", "convex")
 #: The runs whose decisions do not depend on the wear weight: run once, drawn as points.
 BASELINES = ("battery_only_no_regen", "battery_only", "moving_average")
-#: passes of the grid bound at each weight (grid_points): the second takes the first's values
-#: as its potential, which halves dp's gap above it at 10 to 100 times the economic weight on
-#: bus-sort2 (formulations/grid_bound.md)
-GRID_PASSES = 2
+#: passes of the grid bound at each weight (grid_points): each further one takes the previous
+#: one's estimate of the value function as its potential, which more than halves dp's gap
+#: above it at 10 to 100 times the economic weight on bus-sort2 (formulations/grid_bound.md)
+GRID_PASSES = 3
 #: The default weights, as multiples of the economic weight (ageing.economic_wear_weight).
 DEFAULT_WEIGHTS = ("0", "1x", "3x", "10x", "30x", "100x")
 MAX_WEIGHTS = 50  # weights at most in one call (each is one bound and one run per method)
@@ -327,8 +327,8 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
         bound and the grid bound on that many points (``methods.convex.grid_lower_bound``,
         formulations/grid_bound.md; GRID_PASSES passes), which sees the wear's nonconvexity
         in the current that the convex bound cannot: on bus-sort2 at 10 / 100 times the
-        economic weight dp is 6.8 / 8.1 % above the convex bound and 0.15 / 0.35 % above the
-        grid bound on 801 points (about 17 s a weight there, longer on long routes). 0: the
+        economic weight dp is 6.8 / 8.1 % above the convex bound and 0.11 / 0.25 % above the
+        grid bound on 801 points (about 43 s a weight there, longer on long routes). 0: the
         convex bound alone.
     **per_method_options : dict
         Method name -> its options dict, e.g. ``dp={"grid_points": 2001}``.
@@ -351,6 +351,7 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
     from .ageing import economic_wear_weight
     from .methods.convex import grid_lower_bound, lower_bound
     from .methods.convex.grid_bound import check_points
+    from .methods.convex.relaxation import plan_upper_bound
     from .solve import solve
 
     grid_points = check_points("pareto: grid_points", grid_points)
@@ -384,10 +385,15 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
     bounds = []
     for w in weights:
         pw = base if w == 0 else dataclasses.replace(problem, wear_weight_j_per_pct=w)
+        runs = [(name, solve(pw, name, **per_method_options.get(name, {}))) for name in methods]
         try:
             lb = lower_bound(pw, joint=bool(joint_bound))
             if grid_points:
-                lb = max(lb, grid_lower_bound(pw, points=grid_points, passes=GRID_PASSES))
+                # the grid bound's SoC band: the trajectories no worse than the best feasible
+                # run at this weight (or the relaxation's plan): LB <= the optimum <= that
+                known = [plan_upper_bound(pw)] + [r.objective_J for _, r in runs if r.feasible]
+                lb = max(lb, grid_lower_bound(pw, points=grid_points, passes=GRID_PASSES,
+                                              upper_bound_J=float(min(known))))  # fmt: skip
         except Exception as exc:  # the frontier keeps the other weights' lines
             import warnings
 
@@ -395,8 +401,8 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
                           stacklevel=2)  # fmt: skip
             lb = np.nan
         bounds.append(lb)
-        for name in methods:
-            record(name, "method", w, solve(pw, name, **per_method_options.get(name, {})), lb)
+        for name, result in runs:
+            record(name, "method", w, result, lb)
     lb0 = bounds[0] if weights[0] == 0 else None
     for name in baselines:
         record(name, "baseline", np.nan, solve(base, name, **per_method_options.get(name, {})),

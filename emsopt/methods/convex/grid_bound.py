@@ -19,7 +19,8 @@ phi_0(E_0), so the bound holds for every phi), linear on each cell: the first pa
 -|lambda_k| E with lambda_k the default bound program's multiplier of the SC energy balance
 (the marginal value of SC energy), so that what a move within a cell pair changes in the
 stage's cost is paid back by the potential to first order; each further pass takes the value
-function the previous pass found. Every pass gives a bound; the largest is returned.
+function the previous pass estimates (the mean of its backward values and its forward ones,
+negated). Every pass gives a bound; the largest is returned.
 
 The cells of each stage are grouped into zones, each with the battery's SoC band of the
 trajectories whose SC energy lies in it (band.cell_soc_band), and the last stage's cells start
@@ -43,7 +44,7 @@ from .envelope import _stage_samples, stage_arguments
 GRID_BOUND_POINTS = 401
 #: samples of the SC terminal power per stage (the converter's kinks added)
 GRID_BOUND_SAMPLES = 201
-#: passes (the first with no potential, each further one with the previous pass's values)
+#: passes (each further one with the previous pass's estimate of the value function)
 GRID_BOUND_PASSES = 1
 #: zones of cells per stage, each with the battery's SoC band given its SC energy range
 #: (cell_soc_band), at most as many as keep stages x zones x samples <= GRID_BOUND_ZONE_SAMPLES
@@ -656,7 +657,9 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
     samples : int, default GRID_BOUND_SAMPLES
         Samples of the SC terminal power per stage, 3 .. 100 001.
     passes : int, default GRID_BOUND_PASSES
-        DP passes, each with the previous one's values as the potential, 1 .. 10.
+        DP passes, 1 .. 10; each further one takes as its potential the previous one's
+        estimate of the value function, the mean of its backward and forward passes'
+        (value_estimate).
     upper_bound_J : float, optional
         The objective of a known feasible trajectory [J]: the battery's SoC band is that of the
         trajectories no worse (soc_band), and the refinement keeps the cells such trajectories
@@ -707,14 +710,15 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
     lam = _multipliers(problem)
     wp, s = grid.zero_potential() if lam is None else grid.linear_potential(-lam)
     best, kept = -np.inf, None
-    for _ in range(passes):
+    for done in range(1, passes + 1):
         value, phi = grid.run(wp, s)
         if not np.isfinite(value):
             best = value if value == np.inf else best
             break
         if value > best:
             best, kept = value, (wp, s, phi)
-        wp, s = grid.potential_of(phi)
+        if done < passes:
+            wp, s = grid.potential_of(grid.value_estimate(wp, s, phi))
     j_ub = grid.j_ub
     for _ in range(refine):
         room = j_ub - best if kept is not None and np.isfinite(j_ub) else 0.0
@@ -814,6 +818,16 @@ class _GridProblem:
         zones = max(1, min(int(zones), self.cells, fit))
         self.zone_cells = -(-self.cells // zones)  # cells per zone (the last may have fewer)
         self.zones = -(-self.cells // self.zone_cells)
+
+    def value_estimate(self, wp, s, phi):
+        """The next pass's potential: the mean of two estimates of the value function at each
+        cell, from the backward pass (phi = wp + w: the potential plus the shifted cost-to-go)
+        and from the forward one (wp - f + const: the potential less the shifted cost to
+        arrive, since cost-to-arrive + cost-to-go is constant along the optimum); not finite
+        where either is not."""
+        f = self.forward(wp, s)
+        w = phi - wp
+        return np.where(np.isfinite(w) & np.isfinite(f), wp + 0.5 * (w - f), np.inf)
 
     def kept_bands(self, wp, s, phi, j_ub):
         """(lo, hi): per stage the SC energies of the cells some trajectory with objective at
