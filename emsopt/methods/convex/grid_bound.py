@@ -729,11 +729,14 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
         wp, s = grid.zero_potential() if lam is None else grid.linear_potential(-lam)
         value, phi = grid.run(wp, s)
         if not np.isfinite(value):
-            best = max(best, value)
+            # no path through the kept cells: only rounding beyond the margins could leave
+            # the optimum's cells out, so the bound stays the one before (never +inf here)
             break
         if value > best:
             best = value
         kept = (wp, s, phi)
+    if np.isnan(best):
+        raise EmsoptError(f"grid_lower_bound: the bound of '{problem.name}' is NaN (a defect)")
     problem.cache[key] = best
     return best
 
