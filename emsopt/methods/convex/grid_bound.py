@@ -316,6 +316,14 @@ def _pair(lo_i, hi_i, s_i, lo_j, hi_j, s_j, base, v, v_lo, xi_lo, xi_hi, dt, xs,
 
 
 @njit(cache=True)
+def _shift_base(value, wp_j, s_j, mid_j, wp_i, s_i, mid_i):
+    """``value`` (the other side's DP value) plus the potential's constant part of a pair's
+    shift: phi_k+1 at the end cell j's mid less phi_k at the start cell i's, the slopes' terms
+    taken out (the pair adds ds E - s_j dt xi itself)."""
+    return value + wp_j - s_j * mid_j - wp_i + s_i * mid_i
+
+
+@njit(cache=True)
 def _candidate(t, first, base, floors, best):
     """(index, skip): a row's t-th pair to bound (t = -1: ``first``, the one whose floor is
     least; then base + t in order), to be skipped where it is ``first`` again or its floor is
@@ -350,7 +358,7 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
             j = j0 + t
             ds = s_next[j] - s_i
             mid_j = g_lo + (j + 0.5) * g_h
-            floor_j[t] = (w_next[j] + wp_next[j] - s_next[j] * mid_j - wp_i + s_i * mid_i
+            floor_j[t] = (_shift_base(w_next[j], wp_next[j], s_next[j], mid_j, wp_i, s_i, mid_i)
                           + min(ds * lo_i, ds * hi_i) + m_all)  # fmt: skip
             if floor_j[t] < floor_j[first - j0]:
                 first = j
@@ -364,7 +372,7 @@ def _row_value(lo_i, hi_i, wp_i, s_i, mid_i, dt, xs, fs, need, n, c_i, v2, cap, 
         lo_j = _edge(g_lo, g_h, g_hi, cells, j)
         hi_j = _edge(g_lo, g_h, g_hi, cells, j + 1)
         mid_j = 0.5 * (lo_j + hi_j)
-        base = wn + wp_next[j] - s_next[j] * mid_j - wp_i + s_i * mid_i
+        base = _shift_base(wn, wp_next[j], s_next[j], mid_j, wp_i, s_i, mid_i)
         val = _pair(lo_i, hi_i, s_i, lo_j, hi_j, s_next[j], base, v, v_lo, xi_lo, xi_hi, dt, xs,
                     fs, need, n, c_i, v2, r_sc, qg, lg)  # fmt: skip
         if val < best:
@@ -486,8 +494,8 @@ def _forward(g_lo, g_h, g_hi, e0, dt, xs_all, fs_all, need_all, off, cnt, c_i, v
                     lo_i = _edge(g_lo[k], g_h[k], g_hi[k], cells, i)
                     hi_i = _edge(g_lo[k], g_h[k], g_hi[k], cells, i + 1)
                     ds = sj - s[k, i]
-                    floor_i[t] = (f[k, i] + wpj - sj * mid_j - wp[k, i]
-                                  + s[k, i] * 0.5 * (lo_i + hi_i)
+                    floor_i[t] = (_shift_base(f[k, i], wpj, sj, mid_j, wp[k, i], s[k, i],
+                                              0.5 * (lo_i + hi_i))
                                   + min(ds * lo_i, ds * hi_i) + m_all[i])  # fmt: skip
                     if floor_i[t] < floor_i[first - i0]:
                         first = i
@@ -505,7 +513,7 @@ def _forward(g_lo, g_h, g_hi, e0, dt, xs_all, fs_all, need_all, off, cnt, c_i, v
                 lo_i = _edge(g_lo[k], g_h[k], g_hi[k], cells, i)
                 hi_i = _edge(g_lo[k], g_h[k], g_hi[k], cells, i + 1)
                 v, v_lo, xi_lo, xi_hi = _cell_moves(lo_i, hi_i, cap, r_sc, i_max)
-                base = fi + wpj - sj * mid_j - wp[k, i] + s[k, i] * 0.5 * (lo_i + hi_i)
+                base = _shift_base(fi, wpj, sj, mid_j, wp[k, i], s[k, i], 0.5 * (lo_i + hi_i))
                 val = _pair(lo_i, hi_i, s[k, i], lo_j, hi_j, sj, base, v, v_lo, xi_lo, xi_hi,
                             dt[k], xs_all[o : o + n], fs_all[o : o + n],
                             need_all[o : o + max(n - 1, 1)], n, c_i, v2[r], r_sc, qg_all[r],
