@@ -333,10 +333,103 @@ def wear_rate_minorant(model: CycleLifeModel, c_max: float, samples: int = 4001,
     return np.maximum(alpha, 0.0), np.where(alpha >= 0.0, beta, -allowance)
 
 
+def wear_shape_knots(model: CycleLifeModel, c_max: float, samples: int):
+    """(c, y): the knots of a piecewise-linear minorant of f(c) = c sigma(c) on [0, c_max], y
+    <= f(c) between and at the knots, exact at the ``samples`` grid C-rates and the fitted
+    ones (formulations/grid_bound.md, with the wear). On a grid interval where f is convex
+    (_curvature_sign: f'' >= 0 on the whole interval, proved), f lies above both end
+    tangents: a knot where they cross, at their value; where it is concave, above its chord:
+    a knot at the middle, on the chord. Elsewhere f >= its chord less M h^2 / 8 (M twice
+    the largest positive f'' at its ends and middle, as wear_rate_minorant's allowance): a knot
+    at the middle, at the chord less M h^2 / 4 (the two lines from the exact ends then lie
+    under the lowered chord's bound)."""
+    kinks = [x for x in model.c_rates if 0.0 < x < c_max]
+    cg = np.unique(np.concatenate((np.linspace(0.0, c_max, samples), kinks)))
+    f = cg * model.severity(cg)
+    a, b = cg[:-1], cg[1:]
+    h = b - a
+    mid = 0.5 * (a + b)
+    # each interval's values from its own linear piece of B (one-sided at a kink: the right)
+    d2a = _second_derivative(model, a)
+    d2m = _second_derivative(model, mid)
+    d2b = _second_derivative(model, b - 1e-12 * np.maximum(h, 1.0))
+    d1a = _first_derivative(model, a)
+    d1b = _first_derivative(model, b - 1e-12 * np.maximum(h, 1.0))
+    sign = _curvature_sign(model, a, b)
+    convex = (sign == 1) & (d1b > d1a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xc = (f[1:] - f[:-1] + d1a * a - d1b * b) / (d1a - d1b)
+    xc = np.where(convex, np.clip(xc, a, b), mid)
+    y_tan = f[:-1] + d1a * (xc - a)
+    m = 2.0 * np.maximum(np.maximum(d2a, d2b), np.maximum(d2m, 0.0))
+    y_chord = 0.5 * (f[:-1] + f[1:]) - m * h * h / 4.0
+    y_chord = np.where(sign == -1, 0.5 * (f[:-1] + f[1:]), y_chord)  # concave: the chord
+    y = np.where(convex, np.minimum(y_tan, f[:-1] + (f[1:] - f[:-1]) * (xc - a) / h), y_chord)
+    knots = np.empty(2 * cg.size - 1)
+    vals = np.empty_like(knots)
+    knots[0::2], vals[0::2] = cg, f
+    knots[1::2], vals[1::2] = xc, y
+    return knots, vals
+
+
+def _curvature_sign(model: CycleLifeModel, a, b):
+    """Per interval [a, b] (0 <= a < b, each within one linear piece of B) 1 where f = c
+    sigma(c) is proved convex on it, -1 where proved concave, 0 otherwise: f'' = sigma g with
+    sigma > 0 and, in u = B'/B (monotone between its end values on the piece, as B is
+    linear), g = 2 p (u + beta) + c ((p^2 - p) u^2 + 2 p^2 beta u + p^2 beta^2); g is bounded
+    over the box of c and u through its linear term's and the quadratic's extreme values
+    (_second_derivative's notation)."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    slope_b, p, beta = _b_slope(model, a)
+    cr, b_fit = np.asarray(model.c_rates), np.asarray(model.pre_exponential)
+    u_a = slope_b / np.interp(a, cr, b_fit)
+    u_b = slope_b / np.interp(b, cr, b_fit)
+    u_lo, u_hi = np.minimum(u_a, u_b), np.maximum(u_a, u_b)
+    a2, a1, a0 = p * p - p, 2.0 * p * p * beta, p * p * beta * beta
+
+    def quad(u):
+        return (a2 * u + a1) * u + a0
+
+    q_min = np.minimum(quad(u_lo), quad(u_hi))
+    q_max = np.maximum(quad(u_lo), quad(u_hi))
+    if a2 != 0.0:  # the vertex, where it lies in the range: the least (a2 > 0) or largest
+        vertex = quad(np.clip(-a1 / (2.0 * a2), u_lo, u_hi))
+        q_min, q_max = np.minimum(q_min, vertex), np.maximum(q_max, vertex)
+    g_lo = 2.0 * p * (u_lo + beta) + np.minimum(a * q_min, b * q_min)
+    g_hi = 2.0 * p * (u_hi + beta) + np.maximum(a * q_max, b * q_max)
+    return np.where(g_lo >= 0.0, 1, np.where(g_hi <= 0.0, -1, 0))
+
+
+def _first_derivative(model: CycleLifeModel, c):
+    """f'(c) of f = c sigma(c) on the linear piece of B to the right of c: sigma (1 + c p (B'/B
+    + beta)) (_second_derivative's notation)."""
+    phi, _, sig = _log_slopes(model, c)
+    return sig * (1.0 + np.asarray(c, dtype=float) * phi)
+
+
 def _second_derivative(model: CycleLifeModel, c):
     """f''(c) of f = c sigma(c), exact on each linear piece of B (one-sided at the kinks: the
     piece to the right): sigma'/sigma = p (B'/B + beta), sigma''/sigma = (sigma'/sigma)^2 -
     p (B'/B)^2, f'' = 2 sigma' + c sigma''."""
+    phi, q, sig = _log_slopes(model, c)
+    sig1 = sig * phi
+    sig2 = sig * (phi * phi - q)
+    return 2.0 * sig1 + np.asarray(c, dtype=float) * sig2
+
+
+def _log_slopes(model: CycleLifeModel, c):
+    """(sigma'/sigma, p (B'/B)^2, sigma) at c, on the linear piece of B to the right."""
+    c = np.asarray(c, dtype=float)
+    slope_b, p, beta = _b_slope(model, c)
+    b = np.interp(c, np.asarray(model.c_rates), np.asarray(model.pre_exponential))
+    sig = model.severity(c)
+    return p * (slope_b / b + beta), p * (slope_b / b) ** 2, sig
+
+
+def _b_slope(model: CycleLifeModel, c):
+    """(B', p, beta): the slope of B's linear piece to the right of each c (0 outside the
+    fitted C-rates), p = 1 / z and beta = alpha / (R T)."""
     c = np.asarray(c, dtype=float)
     cr, b_fit = np.asarray(model.c_rates), np.asarray(model.pre_exponential)
     i = np.clip(np.searchsorted(cr, c, side="right") - 1, 0, max(cr.size - 2, 0))
@@ -344,14 +437,8 @@ def _second_derivative(model: CycleLifeModel, c):
     if cr.size > 1:
         inside = (c >= cr[0]) & (c < cr[-1])
         slope_b = np.where(inside, (b_fit[i + 1] - b_fit[i]) / (cr[i + 1] - cr[i]), 0.0)
-    b = np.interp(c, cr, b_fit)
     p = 1.0 / model.exponent
-    beta = model.c_rate_coefficient_j_mol / (GAS_CONSTANT * model.temperature_k)
-    sig = model.severity(c)
-    phi = p * (slope_b / b + beta)
-    sig1 = sig * phi
-    sig2 = sig * (phi * phi - p * (slope_b / b) ** 2)
-    return 2.0 * sig1 + c * sig2
+    return slope_b, p, model.c_rate_coefficient_j_mol / (GAS_CONSTANT * model.temperature_k)
 
 
 def wear_args(problem) -> np.ndarray:

@@ -99,6 +99,47 @@ def test_the_minorant_lies_under_the_wear_rate_and_touches_its_envelope():
     assert 2.0 * m.severity(2.0) - at2 < 1e-4  # tight where the envelope touches f
 
 
+@pytest.mark.parametrize("samples", [11, 401])
+def test_the_wear_shape_knots_lie_under_the_wear_rate_and_meet_it_at_the_samples(samples):
+    """ageing.wear_shape_knots (the grid bound's wear minorant): the piecewise-linear function
+    through its knots lies under f(c) = c sigma(c) on 2 million random C-rates and a fine grid
+    (the fitted kinks included), is f itself at the grid C-rates, and is within f'' h^2 / 8 of
+    f where f is convex (the end tangents meet there), far closer than the chords lowered by
+    the allowance of wear_rate_minorant."""
+    from emsopt.ageing import _second_derivative, wear_shape_knots
+
+    m = CycleLifeModel()
+    knots, vals = wear_shape_knots(m, 10.0, samples)
+    assert np.all(np.diff(knots) >= 0.0) and knots[0] == 0.0 and knots[-1] == 10.0
+    c = np.concatenate([np.random.default_rng(2).uniform(0, 10, 2_000_000),
+                        np.linspace(0, 10, 100_001), m.c_rates])  # fmt: skip
+    f = c * m.severity(c)
+    low = np.interp(c, knots, vals)
+    assert np.all(low <= f + 1e-12 * f)
+    grid = knots[0::2]
+    assert np.array_equal(vals[0::2], grid * m.severity(grid))
+    h = np.diff(grid).max()
+    slack = f - low
+    assert slack.max() <= 2.0 * np.max(_second_derivative(m, c)) * h * h / 8.0
+    assert slack.max() > 0.0  # a minorant, not f: the test can fail either way
+
+
+def test_the_curvature_sign_of_the_wear_rate_holds_on_each_whole_interval():
+    """ageing._curvature_sign: where it says convex (1) or concave (-1), f'' has that sign at
+    200 points of the interval; both kinds occur on the default model's 400 intervals."""
+    from emsopt.ageing import _curvature_sign, _second_derivative, wear_shape_knots
+
+    m = CycleLifeModel()
+    grid = wear_shape_knots(m, 10.0, 401)[0][0::2]
+    sign = _curvature_sign(m, grid[:-1], grid[1:])
+    assert (sign == 1).sum() > 100 and (sign == -1).sum() > 100
+    t = np.linspace(0.0, 1.0, 200)[None, :]
+    c = grid[:-1, None] + t * (np.diff(grid)[:, None] * (1.0 - 1e-9))
+    d2 = _second_derivative(m, c.ravel()).reshape(c.shape)
+    assert np.all(d2[sign == 1] >= 0.0)
+    assert np.all(d2[sign == -1] <= 0.0)
+
+
 def test_the_objective_adds_the_weighted_wear_and_the_bound_holds_at_every_weight():
     """J = E_chem + w wear (c_I = 0 here): the objective of every result is its chemical energy
     plus w times its wear, and the certified bound (with the wear's minorant) lies below every

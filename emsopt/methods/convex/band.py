@@ -157,8 +157,10 @@ def soc_band(problem, upper_bound_J: float = np.inf, passes: int = 3):
     / (2 Q) with L_j the steepest Voc slope on the step). z_k is pinned by the route: the SC
     gives the bus at most E_0 - E_lo before stage k and takes at most E_up - E_N after it,
     P_chem >= P_B and the loss is at least kappa z^2 / T (_chem_floor), and z_N <= J <=
-    upper_bound_J. delta is bounded by the loss budget J_ub - W_B,N spread over the stages
-    where it weighs most (a knapsack, largest L_j dt_j first, I_j <= the current limit).
+    upper_bound_J. delta is bounded by the loss budget z_max - W_B,N (z_max the largest z_N
+    with z_N + S(z_N, T) <= upper_bound_J, S the least current penalty and wear that so much
+    chemical energy costs, _stress_floor) spread over the stages where it weighs most (a
+    knapsack, largest L_j dt_j first, I_j <= the current limit).
     Each pass takes the slopes L_j on the previous pass's band. The inverse of Phi is rounded
     outward to a fine grid. None of this is an approximation: every plant trajectory with
     J <= upper_bound_J lies inside the band. Full window where Voc does not rise with SoC."""
@@ -220,7 +222,13 @@ def _soc_band(problem, upper_bound_J, passes):
     z_lo, z_up = chemical_energy_bounds(problem, upper_bound_J)
     budget = np.inf  # sum_j I_j^2 dt_j [A^2 s]
     if np.isfinite(upper_bound_J):
-        budget = max(upper_bound_J - (w_d[n] - (e0 - e_t)), 0.0) / r_min
+        # the loss z_N - W_B: z_N + S(z_N, T) <= J_ub with S the least current penalty and
+        # wear so much chemical energy costs (_stress_floor), W_B >= the demand less the SC's
+        stress = _stress_floor(problem)
+        z_max = upper_bound_J
+        if stress is not None:
+            z_max = float(_chem_ceiling(upper_bound_J, float(np.sum(st.dt)), stress))
+        budget = max(z_max - (w_d[n] - (e0 - e_t)), 0.0) / r_min
     i_max = max(bat.max_discharge_current_a, bat.max_charge_current_a)
     slopes = np.diff(voc_t) / np.diff(bp)
     for _ in range(passes):
@@ -282,13 +290,20 @@ def chemical_energy_bounds(problem, upper_bound_J: float = np.inf, e_low=None, e
         else:
             # z_k + S(z_k, t_k) + tail + S(tail, T - t_k) <= J <= upper_bound_J, S rising in z
             room = upper_bound_J - tail - stress(tail, t_after)
-            lo_z, hi_z = np.minimum(room, 0.0), np.maximum(room, 0.0)
-            for _ in range(80):  # bisection for the largest z with z + S(z, t_k) <= room
-                mid = 0.5 * (lo_z + hi_z)
-                ok = mid + stress(mid, t_before) <= room
-                lo_z, hi_z = np.where(ok, mid, lo_z), np.where(ok, hi_z, mid)
-            z_up = hi_z
+            z_up = _chem_ceiling(room, t_before, stress)
     return z_lo, z_up
+
+
+def _chem_ceiling(room, duration, stress):
+    """The largest chemical energy z [J] (elementwise, to rounding, from above) with z +
+    stress(z, duration) <= room: S rises with z, so by bisection."""
+    room = np.asarray(room, dtype=float)
+    lo_z, hi_z = np.minimum(room, 0.0), np.maximum(room, 0.0)
+    for _ in range(80):
+        mid = 0.5 * (lo_z + hi_z)
+        ok = mid + stress(mid, duration) <= room
+        lo_z, hi_z = np.where(ok, mid, lo_z), np.where(ok, hi_z, mid)
+    return hi_z
 
 
 def _stress_floor(problem):

@@ -61,8 +61,9 @@ GRID_BOUND_MAX_CELLS = 20_000_000
 #: refinement rounds of the family's bound (sweep.problem_bound)
 GRID_BOUND_REFINE = 1
 #: the grid bound's recipe: part of a family cell's identity, so that a table is not resumed
-#: across a change of it (2: zones of the SoC band, the terminal band, the refinement)
-GRID_BOUND_REVISION = 2
+#: across a change of it (2: zones of the SoC band, the terminal band, the refinement; 3: the
+#: wear's knots where its rate is convex, the SoC band's loss budget less the least wear)
+GRID_BOUND_REVISION = 3
 #: refine rounds run while the bound is more than this far below the upper bound (relative)
 GRID_BOUND_REFINE_GAP = 2e-4
 #: every stage's bound is lowered by this much power [W] times its duration (rounding)
@@ -543,28 +544,20 @@ def _wear_cost_minorant(problem, v_oc_max, samples: int):
     nondecreasing minorant L of the least cost per second at chemical power at least q,
     min over q' >= q of q' + c_I q'^2 / Voc^2 + w K_w f(|q'| / (Voc Q)), at the stage's largest
     Voc (|I_B| >= |P_chem| / Voc_max; f = c sigma(c) nondecreasing, so the wear is at least
-    its value there). f is taken on ``samples`` C-rates and the fitted ones, each chord lowered
-    by what f can rise above it on its interval (ageing.wear_rate_minorant's allowance, per
-    interval; its concave parts need none), so that the function of q is convex on each
-    piece (the c_I term); its least value
+    its value there). f is taken through ageing.wear_shape_knots on ``samples`` C-rates and
+    the fitted ones (exact there; between them the end tangents where f is convex, the chord
+    less an allowance elsewhere), so that the function of q is convex on each piece (the
+    c_I term); its least value
     from each breakpoint on is exact, and the chords of those values are lowered by what the
     c_I term's curvature leaves, c_I / Voc^2 dq^2 / 4 (formulations/grid_bound.md)."""
-    from ...ageing import _second_derivative
+    from ...ageing import wear_shape_knots
 
     bat = problem.battery
     life = bat.cycle_life
     q_ah = bat.capacity_ah
     c_max = max(bat.max_discharge_current_a, bat.max_charge_current_a) / q_ah
-    kinks = [c for c in life.c_rates if 0.0 < c < c_max]
-    cg = np.unique(np.concatenate((np.linspace(0.0, c_max, samples), kinks)))
-    f = cg * life.severity(cg)
-    f = np.minimum.accumulate(f[::-1])[::-1]  # f(c') >= this for every c' >= c
-    d2 = np.maximum(_second_derivative(life, cg), 0.0)
-    # each chord lowered by what f can rise above it on its own interval (M h^2 / 8, M twice
-    # the larger end's f''); a breakpoint by the larger allowance of its two intervals, so
-    # that the line between two lowered breakpoints lies under the interval's lowered chord
-    allow = 2.0 * np.maximum(d2[:-1], d2[1:]) * np.diff(cg) ** 2 / 8.0
-    f_lb = f - np.maximum(np.append(allow, 0.0), np.insert(allow, 0, 0.0))
+    cg, f_lb = wear_shape_knots(life, c_max, samples)
+    f_lb = np.minimum.accumulate(f_lb[::-1])[::-1]  # f(c') >= this for every c' >= c
     wk = problem.wear_weight_j_per_pct * life.wear_rate_coefficient()
     c_i = float(problem.current_weight)
     unit = np.concatenate((-cg[::-1], cg[1:]))  # q / (Voc Q) at the breakpoints
