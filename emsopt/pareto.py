@@ -326,10 +326,11 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
         With a number of SC energy points (3 to 100 001, or "auto"), LB(w) is the larger of the convex
         bound and the grid bound on that many points (``methods.convex.grid_lower_bound``,
         formulations/grid_bound.md; GRID_PASSES passes), which sees the wear's nonconvexity
-        in the current that the convex bound cannot: on bus-sort2 at 10 / 100 times the
-        economic weight dp is 6.8 / 8.1 % above the convex bound and 0.11 / 0.25 % above the
-        grid bound on 801 points (about 43 s a weight there, longer on long routes). 0: the
-        convex bound alone.
+        in the current that the convex bound cannot; with the wear its first potential is
+        the best feasible run's costate (grid_lower_bound's ``start``). On bus-sort2 at 10 /
+        100 times the economic weight dp is 6.8 / 8.1 % above the convex bound and about 0.1
+        / 0.2 % above the grid bound on 801 points (one to two minutes a weight there, longer
+        on long routes; BENCHMARKS.md). 0: the convex bound alone.
     **per_method_options : dict
         Method name -> its options dict, e.g. ``dp={"grid_points": 2001}``.
 
@@ -390,10 +391,15 @@ def pareto(problem, methods=None, weights=None, *, baselines=BASELINES, progress
             lb = lower_bound(pw, joint=bool(joint_bound))
             if grid_points:
                 # the grid bound's SoC band: the trajectories no worse than the best feasible
-                # run at this weight (or the relaxation's plan): LB <= the optimum <= that
+                # run at this weight (or the relaxation's plan): LB <= the optimum <= that;
+                # with the wear, the best run's costate starts its passes' potential (the
+                # convex program's prices are right where the objective is energy alone)
                 known = [plan_upper_bound(pw)] + [r.objective_J for _, r in runs if r.feasible]
+                feasible = [r for _, r in runs if r.feasible and w > 0]
+                best = min(feasible, key=lambda r: r.objective_J) if feasible else None
                 lb = max(lb, grid_lower_bound(pw, points=grid_points, passes=GRID_PASSES,
-                                              upper_bound_J=float(min(known))))  # fmt: skip
+                                              upper_bound_J=float(min(known)),
+                                              start=None if best is None else best.e_sc))  # fmt: skip
         except Exception as exc:  # the frontier keeps the other weights' lines
             import warnings
 

@@ -54,7 +54,7 @@ class ProblemCache:
         "joint_envelope": "(samples, eps, J_ub, coordinate, k0, k1): the envelope's lines of "
                           "stages k0 .. k1 - 1",
         "converter_majorant": "the converter's concave majorant (convex.converter_majorant)",
-        "grid_lower_bound": "(points, samples, passes, J_ub, refine): the bound by DP over "
+        "grid_lower_bound": "(points, samples, passes, J_ub, refine, start): the bound by DP over "
                             "cells of SC energy [J] (convex.grid_lower_bound)",
     }  # fmt: skip
 

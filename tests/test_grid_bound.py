@@ -155,6 +155,29 @@ def test_the_grid_bound_holds_with_the_battery_wear_on_the_family(seed):
     assert np.isfinite(convex)
 
 
+@pytest.mark.parametrize("seed", SEEDS[:4])
+def test_the_grid_bound_started_from_a_trajectorys_costate_holds_and_is_its_own_bound(seed):
+    """start (emsopt.pareto's): the first potential from dp's costate, two passes, at 100 times
+    the economic wear weight: below dp, ecms and random plans; cached apart from the bound
+    without it (the same value as a fresh problem's); a start of the wrong length refused."""
+    problem = _worn(seed, 100.0)
+    results = {m: _run(problem, m) for m in ("dp", "ecms", "battery_only")}
+    feasible = _with_random_plans(problem, results, np.random.default_rng([seed, 7]), (0.3,))
+    if "dp" not in feasible:
+        pytest.skip("dp has no trajectory here")
+    dp = feasible["dp"]
+    j_ub = min(r.objective_J for r in feasible.values())
+    started = grid_lower_bound(problem, points=201, passes=2, upper_bound_J=j_ub, start=dp.e_sc)
+    for m, r in feasible.items():
+        assert started <= r.objective_J + 1e-9 * abs(r.objective_J), (m, started, r.objective_J)
+    plain = grid_lower_bound(problem, points=201, passes=2, upper_bound_J=j_ub)
+    fresh = grid_lower_bound(dataclasses.replace(problem), points=201, passes=2,
+                             upper_bound_J=j_ub)  # fmt: skip
+    assert plain == fresh
+    with pytest.raises(EmsoptError, match="start must hold"):
+        grid_lower_bound(problem, points=201, start=dp.e_sc[:-1])
+
+
 def test_the_grid_bound_refuses_what_it_cannot_bound(monkeypatch):
     from emsopt.methods.convex import grid_bound
 
@@ -306,6 +329,28 @@ def test_the_soc_band_given_the_sc_energy_holds_on_every_feasible_trajectory(see
         assert np.all(lo[:, 0] <= s + 1e-12) and np.all(s <= hi[:, 0] + 1e-12), m
         band_lo, band_hi = soc_band(problem, r.objective_J)
         assert np.all(lo[:, 0] >= band_lo) and np.all(hi[:, 0] <= band_hi), m
+
+
+@pytest.mark.parametrize("seed", SEEDS[:3])
+def test_the_soc_band_with_a_large_wear_weight_holds_on_every_feasible_trajectory(seed):
+    """At 100 times the economic wear weight most of an objective is wear, which the SoC
+    band's loss budget takes off (formulations/convex.md 2c, delta): the SoC of every feasible
+    trajectory (dp, ecms, battery only, random plans) still lies in soc_band and in
+    cell_soc_band of its own objective, the tightest case."""
+    from emsopt.methods.convex.band import cell_soc_band, soc_band
+
+    problem = _worn(seed, 100.0)
+    results = {m: _run(problem, m) for m in ("dp", "ecms", "battery_only")}
+    feasible = _with_random_plans(problem, results, np.random.default_rng([seed, 6]), (0.3,))
+    assert feasible
+    n = problem.n
+    for m, r in feasible.items():
+        s = r.soc[:n]
+        band_lo, band_hi = soc_band(problem, r.objective_J)
+        assert np.all(band_lo <= s + 1e-12) and np.all(s <= band_hi + 1e-12), m
+        e = r.e_sc[:n, None]
+        lo, hi = cell_soc_band(problem, r.objective_J, e - 1e3, e + 1e3)
+        assert np.all(lo[:, 0] <= s + 1e-12) and np.all(s <= hi[:, 0] + 1e-12), m
 
 
 def test_zones_of_the_soc_band_tighten_the_grid_bound_on_a_near_zero_route():

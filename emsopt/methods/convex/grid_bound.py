@@ -643,7 +643,7 @@ def _multipliers(problem):
 
 def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GRID_BOUND_SAMPLES,
                      passes: int = GRID_BOUND_PASSES, upper_bound_J: float | None = None,
-                     refine: int = 0):  # fmt: skip
+                     refine: int = 0, start=None):  # fmt: skip
     """A certified lower bound [J] on the objective of every feasible policy by DP over cells
     of SC energy (module docstring; formulations/grid_bound.md).
 
@@ -672,6 +672,12 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
         left out, and the DP runs again on cells over what is left at each stage (as many as
         GRID_BOUND_AUTO_PAIRS pairs allow). A round runs only while the bound is more than
         GRID_BOUND_REFINE_GAP (relative) below upper_bound_J.
+    start : array_like, optional
+        The SC energies [J] of a feasible trajectory at the stages' starts and the route's end
+        (N + 1 values, e.g. a Result's ``e_sc``): the first pass's potential takes its slopes
+        from the trajectory's costate (trajectory_slopes) instead of the convex program's
+        multipliers. Any potential gives a bound; this one starts the passes closer to the
+        value function where the wear's kinks make the convex prices wrong.
 
     Returns
     -------
@@ -701,15 +707,29 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
             f"grid_lower_bound: {n_st} stages x {cells} cells exceed the limit of "
             f"{GRID_BOUND_MAX_CELLS} (GRID_BOUND_MAX_CELLS); use fewer points"
         )
-    key = ("grid_lower_bound", points, samples, passes, upper_bound_J, refine)
+    if start is not None:
+        start = np.asarray(start, dtype=float)
+        if start.shape != (n_st + 1,) or not np.all(np.isfinite(start)):
+            raise EmsoptError(f"grid_lower_bound: start must hold {n_st + 1} finite SC energies "
+                              f"[J], got shape {start.shape}")  # fmt: skip
+    key = ("grid_lower_bound", points, samples, passes, upper_bound_J, refine,
+           None if start is None else start.tobytes())  # fmt: skip
     if key in problem.cache:
         return problem.cache[key]
     grid = _GridProblem(problem, points, samples, upper_bound_J)
     # the first pass's potential: -|multiplier| of the SC energy balance that defines E_k in the
     # default bound's program (else the relaxation alone's), times E: the marginal value of SC
-    # energy along the route
+    # energy along the route; or the costate of the trajectory ``start``
     lam = _multipliers(problem)
-    wp, s = grid.zero_potential() if lam is None else grid.linear_potential(-lam)
+
+    def first_potential():
+        if start is not None:
+            slopes = grid.trajectory_slopes(start)
+            if slopes is not None:
+                return grid.linear_potential(slopes)
+        return grid.zero_potential() if lam is None else grid.linear_potential(-lam)
+
+    wp, s = first_potential()
     best, kept = -np.inf, None
     for done in range(1, passes + 1):
         value, phi = grid.run(wp, s)
@@ -727,7 +747,7 @@ def grid_lower_bound(problem, points: int = GRID_BOUND_POINTS, samples: int = GR
             break
         lo, hi = grid.kept_bands(*kept, j_ub)
         grid.set_bands(lo, hi, _refined_cells(problem, lo, hi, grid.cells))
-        wp, s = grid.zero_potential() if lam is None else grid.linear_potential(-lam)
+        wp, s = first_potential()
         value, phi = grid.run(wp, s)
         if not np.isfinite(value):
             # no path through the kept cells: only rounding beyond the margins could leave
@@ -893,6 +913,39 @@ class _GridProblem:
         s[1:n_st] = slopes[idx[1:n_st], None]
         wp[1:n_st] = s[1:n_st] * self.mids[1:n_st]
         return wp, s
+
+    def trajectory_slopes(self, e_sc, step_j: float = 200.0):
+        """Per stage k = 0 .. N - 2 the costate of the trajectory e_sc (SC energies at the
+        stages' starts and the route's end) at its end, -d b / d E' of the stage bound b at
+        the trajectory's own move (a point pair, central differences over +-step_j [J]): the
+        marginal value of SC energy that the next stage's potential takes (linear_potential's
+        slopes). Stages where the difference is not finite take their neighbours'; None where
+        none is."""
+        plant = self.problem.plant
+        cap, r_sc = float(plant.capacitance_f), float(plant.esr_ohm)
+        i_max, c_i = float(plant.sc_max_current_a), float(self.problem.current_weight)
+        n_st = self.n
+        lam = np.full(max(n_st - 1, 0), np.nan)
+        for k in range(n_st - 1):
+            e, e2 = float(e_sc[k]), float(e_sc[k + 1])
+            r = 0
+            if k > 0:
+                i = int(np.clip(np.searchsorted(self.edges[k], e) - 1, 0, self.cells - 1))
+                r = _row_of(k, i, self.zones, self.zone_cells)
+            o, n = self.off[r], self.cnt[r]
+            if n == 0:
+                continue
+            v, v_lo, xi_lo, xi_hi = _cell_moves(e, e, cap, r_sc, i_max)
+            args = (v, v_lo, xi_lo, xi_hi, self.dt[k], self.xs_all[o : o + n],
+                    self.fs_all[o : o + n], self.need_all[o : o + max(n - 1, 1)], n, c_i,
+                    self.v2[r], r_sc, self.qg[r], self.lg[r])  # fmt: skip
+            up = _pair(e, e, 0.0, e2 + step_j, e2 + step_j, 0.0, 0.0, *args)
+            down = _pair(e, e, 0.0, e2 - step_j, e2 - step_j, 0.0, 0.0, *args)
+            lam[k] = -(up - down) / (2.0 * step_j)
+        ok = np.flatnonzero(np.isfinite(lam))
+        if ok.size == 0:
+            return None
+        return np.interp(np.arange(lam.size), ok, lam[ok])
 
     def potential_of(self, phi):
         """(wp, s): a potential through the values phi at the cells' mids (0 at the route's ends
