@@ -339,29 +339,33 @@ def wear_shape_knots(model: CycleLifeModel, c_max: float, samples: int):
     ones (formulations/grid_bound.md, with the wear). On a grid interval where f is convex
     (_curvature_sign: f'' >= 0 on the whole interval, proved), f lies above both end
     tangents: a knot where they cross, at their value; where it is concave, above its chord:
-    a knot at the middle, on the chord. Elsewhere f >= its chord less M h^2 / 8 (M twice
-    the largest positive f'' at its ends and middle, as wear_rate_minorant's allowance): a knot
-    at the middle, at the chord less M h^2 / 4 (the two lines from the exact ends then lie
-    under the lowered chord's bound)."""
-    kinks = [x for x in model.c_rates if 0.0 < x < c_max]
-    cg = np.unique(np.concatenate((np.linspace(0.0, c_max, samples), kinks)))
+    a knot at the middle, on the chord. Elsewhere f >= its chord less M h^2 / 8 (M the
+    largest f'' on the interval, proved by _curvature_bounds): a knot at the middle, at the
+    chord less M h^2 / 4 (the two lines from the exact ends then lie under the lowered
+    chord's bound). Grid points within rounding of a fitted C-rate give way to it, and knots
+    that rounding makes equal are merged, so that no piece is empty."""
+    tol = 1e-9 * c_max  # C-rates closer than this are one (no sliver pieces)
+    kinks = np.array([x for x in model.c_rates if tol < x < c_max - tol])
+    grid = np.linspace(0.0, c_max, samples)
+    if kinks.size:  # grid points within rounding of a kink give way to it
+        near = np.min(np.abs(grid[:, None] - kinks[None, :]), axis=1) <= tol
+        grid = grid[~near | (grid == 0.0) | (grid == c_max)]
+    cg = np.unique(np.concatenate((grid, kinks)))
     f = cg * model.severity(cg)
     a, b = cg[:-1], cg[1:]
     h = b - a
     mid = 0.5 * (a + b)
     # each interval's values from its own linear piece of B (one-sided at a kink: the right)
-    d2a = _second_derivative(model, a)
-    d2m = _second_derivative(model, mid)
-    d2b = _second_derivative(model, b - 1e-12 * np.maximum(h, 1.0))
     d1a = _first_derivative(model, a)
     d1b = _first_derivative(model, b - 1e-12 * np.maximum(h, 1.0))
-    sign = _curvature_sign(model, a, b)
+    g_lo, g_hi, sig_hi = _curvature_bounds(model, a, b)
+    sign = np.where(g_lo >= 0.0, 1, np.where(g_hi <= 0.0, -1, 0))
     convex = (sign == 1) & (d1b > d1a)
     with np.errstate(divide="ignore", invalid="ignore"):
         xc = (f[1:] - f[:-1] + d1a * a - d1b * b) / (d1a - d1b)
     xc = np.where(convex, np.clip(xc, a, b), mid)
     y_tan = f[:-1] + d1a * (xc - a)
-    m = 2.0 * np.maximum(np.maximum(d2a, d2b), np.maximum(d2m, 0.0))
+    m = sig_hi * np.maximum(g_hi, 0.0)  # the largest f'' on the interval, proved
     y_chord = 0.5 * (f[:-1] + f[1:]) - m * h * h / 4.0
     y_chord = np.where(sign == -1, 0.5 * (f[:-1] + f[1:]), y_chord)  # concave: the chord
     y = np.where(convex, np.minimum(y_tan, f[:-1] + (f[1:] - f[:-1]) * (xc - a) / h), y_chord)
@@ -369,16 +373,25 @@ def wear_shape_knots(model: CycleLifeModel, c_max: float, samples: int):
     vals = np.empty_like(knots)
     knots[0::2], vals[0::2] = cg, f
     knots[1::2], vals[1::2] = xc, y
-    return knots, vals
+    # a knot that rounding put on its neighbour: one knot, the lesser value (no empty pieces)
+    knots, first = np.unique(knots, return_index=True)
+    return knots, np.minimum.reduceat(vals, first)
 
 
 def _curvature_sign(model: CycleLifeModel, a, b):
     """Per interval [a, b] (0 <= a < b, each within one linear piece of B) 1 where f = c
-    sigma(c) is proved convex on it, -1 where proved concave, 0 otherwise: f'' = sigma g with
-    sigma > 0 and, in u = B'/B (monotone between its end values on the piece, as B is
-    linear), g = 2 p (u + beta) + c ((p^2 - p) u^2 + 2 p^2 beta u + p^2 beta^2); g is bounded
-    over the box of c and u through its linear term's and the quadratic's extreme values
-    (_second_derivative's notation)."""
+    sigma(c) is proved convex on it, -1 where proved concave, 0 otherwise (_curvature_bounds)."""
+    g_lo, g_hi, _ = _curvature_bounds(model, a, b)
+    return np.where(g_lo >= 0.0, 1, np.where(g_hi <= 0.0, -1, 0))
+
+
+def _curvature_bounds(model: CycleLifeModel, a, b):
+    """(g_lo, g_hi, sigma_hi) per interval [a, b] (0 <= a < b, each within one linear piece of
+    B): f'' = sigma g on it with g_lo <= g <= g_hi and 0 < sigma <= sigma_hi. In u = B'/B
+    (monotone between its end values on the piece, as B is linear), g = 2 p (u + beta) + c
+    ((p^2 - p) u^2 + 2 p^2 beta u + p^2 beta^2), bounded over the box of c and u through its
+    linear term's and the quadratic's extreme values; (ln sigma)' = p (u + beta), so sigma
+    <= sigma(a) exp(max(p (u_hi + beta), 0) (b - a)) (_second_derivative's notation)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     slope_b, p, beta = _b_slope(model, a)
@@ -398,7 +411,8 @@ def _curvature_sign(model: CycleLifeModel, a, b):
         q_min, q_max = np.minimum(q_min, vertex), np.maximum(q_max, vertex)
     g_lo = 2.0 * p * (u_lo + beta) + np.minimum(a * q_min, b * q_min)
     g_hi = 2.0 * p * (u_hi + beta) + np.maximum(a * q_max, b * q_max)
-    return np.where(g_lo >= 0.0, 1, np.where(g_hi <= 0.0, -1, 0))
+    sig_hi = model.severity(a) * np.exp(np.maximum(p * (u_hi + beta), 0.0) * (b - a))
+    return g_lo, g_hi, sig_hi
 
 
 def _first_derivative(model: CycleLifeModel, c):

@@ -124,6 +124,23 @@ def test_the_wear_shape_knots_lie_under_the_wear_rate_and_meet_it_at_the_samples
     assert slack.max() > 0.0  # a minorant, not f: the test can fail either way
 
 
+@pytest.mark.parametrize("j", [47, 48, 150, 199])
+def test_the_wear_shape_knots_stay_apart_where_the_range_ends_next_to_a_fitted_rate(j):
+    """A current limit whose C-rate lies within an ulp of a fitted C-rate's multiple (a review
+    found repeated knots there, NaN in the grid bound's minorant): the knots increase strictly
+    and still lie under f, for c_max a grid point's rounding away from 2C and 6C."""
+    from emsopt.ageing import wear_shape_knots
+
+    m = CycleLifeModel()
+    for kink in (2.0, 6.0):
+        for c_max in (kink * 400 / j, np.nextafter(kink * 400 / j, 0), kink * (1 + 1e-15)):
+            knots, vals = wear_shape_knots(m, float(c_max), 401)
+            assert np.all(np.diff(knots) > 1e-9 * c_max), (kink, c_max)
+            c = np.linspace(0.0, c_max, 20_001)
+            f = c * m.severity(c)
+            assert np.all(np.interp(c, knots, vals) <= f + 1e-12 * (1.0 + f))
+
+
 def test_the_curvature_sign_of_the_wear_rate_holds_on_each_whole_interval():
     """ageing._curvature_sign: where it says convex (1) or concave (-1), f'' has that sign at
     200 points of the interval; both kinds occur on the default model's 400 intervals."""

@@ -897,6 +897,9 @@ class _GridProblem:
         if problem.wear_weight_j_per_pct > 0.0:
             self.qg, self.lg = _wear_cost_minorant(problem, np.sqrt(self.v2),
                                                    GRID_BOUND_WEAR_SAMPLES)  # fmt: skip
+            if not (np.all(np.isfinite(self.lg)) and np.all(np.diff(self.qg, axis=1) > 0.0)):
+                raise EmsoptError(f"grid_lower_bound: the wear's minorant of '{problem.name}' "
+                                  "has an empty or NaN piece (a defect)")  # fmt: skip
         else:
             self.qg = self.lg = np.zeros((rows, 0))
 
