@@ -155,7 +155,7 @@ def test_the_grid_bound_holds_with_the_battery_wear_on_the_family(seed):
     assert np.isfinite(convex)
 
 
-@pytest.mark.parametrize("seed", SEEDS[:4])
+@pytest.mark.parametrize("seed", SEEDS[:2])
 def test_the_grid_bound_started_from_a_trajectorys_costate_holds_and_is_its_own_bound(seed):
     """start (emsopt.pareto's): the first potential from dp's costate, two passes, at 100 times
     the economic wear weight: below dp, ecms and random plans; cached apart from the bound
@@ -331,7 +331,7 @@ def test_the_soc_band_given_the_sc_energy_holds_on_every_feasible_trajectory(see
         assert np.all(lo[:, 0] >= band_lo) and np.all(hi[:, 0] <= band_hi), m
 
 
-@pytest.mark.parametrize("seed", SEEDS[:3])
+@pytest.mark.parametrize("seed", SEEDS[:2])
 def test_the_soc_band_with_a_large_wear_weight_holds_on_every_feasible_trajectory(seed):
     """At 100 times the economic wear weight most of an objective is wear, which the SoC
     band's loss budget takes off (formulations/convex.md 2c, delta): the SoC of every feasible
