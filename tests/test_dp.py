@@ -48,8 +48,11 @@ def test_predicted_equals_simulated_with_a_soc_independent_battery(terminal, wea
     assert r.status == "ok"
     pred, sim = r.metrics["predicted_objective_J"], r.objective_J
     assert abs(pred - sim) <= 1e-9 * abs(sim), (pred, sim)
-    # the plan lands on grid energies: the plant's SC energies are the grid's to rounding
+    # the plan lands on grid energies: the plant's SC energies are the grid's to rounding (the
+    # refined grid's where the refinement's plan was kept)
     grid = dp.SCGrid(prob, 301)
+    if r.info["refined"]:
+        grid = dp.SCGrid(prob, (grid.points - 1) * 8 + 1)
     nearest = np.abs(r.e_sc[1:, None] - grid.e[None, :]).min(axis=1)
     assert nearest.max() <= 1e-9 * prob.supercapacitor.energy_max_j
     assert prob.terminal_ok(r.e_sc[-1])
@@ -111,7 +114,7 @@ def test_transition_power_is_what_the_plant_turns_back_into_the_energy_step(soc_
 @pytest.mark.parametrize("scenario, overrides", [("bus-sort2", None), ("car-udds", None)])
 def test_iterated_1d_is_within_0p01_pct_of_2d(scenario, overrides):
     prob = emsopt.load_scenario(scenario, overrides).problem()
-    one = emsopt.solve(prob, "dp", grid_points=101, coarse_points=0)
+    one = emsopt.solve(prob, "dp", grid_points=101, coarse_points=0, refine=1)  # like 2-D
     two = emsopt.solve(prob, "dp", grid_points=101, battery_model="2d", soc_points=21)
     assert one.status == "ok" and two.status == "ok"
     assert abs(one.objective_J - two.objective_J) <= 1e-4 * two.objective_J
@@ -142,13 +145,77 @@ def test_dp_is_not_beaten_by_the_other_methods(scenario):
 
 def test_receding_horizon_reaches_dp_and_pays_for_short_horizons():
     prob = lap_problem()
-    full = emsopt.solve(prob, "dp", grid_points=101, coarse_points=0)
+    full = emsopt.solve(prob, "dp", grid_points=101, coarse_points=0, refine=1)  # one grid
     long = emsopt.solve(prob, "dp_receding", horizon=prob.n, grid_points=101)
     short = emsopt.solve(prob, "dp_receding", horizon=5, grid_points=101)
     assert long.status == "ok" and short.status == "ok"
     assert long.objective_J == pytest.approx(full.objective_J, rel=1e-6)
     assert short.objective_J >= full.objective_J * (1 - 1e-9)
     assert prob.terminal_ok(short.e_sc[-1])
+
+
+# --- the refinement: a finer grid in a corridor (formulations/dp.md, section 6b) ---------------
+def test_a_corridor_as_wide_as_the_grid_is_the_plain_dp_and_a_narrow_one_stays_inside():
+    """The corridor's compact policy (columns from each stage's first row) against the full
+    table: a corridor over the whole grid gives the same path and cost; a narrow one a path
+    inside it and a cost no lower."""
+    prob = lap_problem(terminal_sc="sustain", soc_sc_initial=0.6)
+    grid = dp.SCGrid(prob, 201)
+    battery = dp.battery_along(prob, np.full(prob.n, 0.7))
+    plain = dp.solve_on_grid(prob, grid, battery)
+    n, g = prob.n, grid.points
+    wide = dp.solve_on_grid(prob, grid, battery, corridor=(np.zeros(n + 1, int),
+                                                            np.full(n + 1, g - 1)))  # fmt: skip
+    assert np.array_equal(wide["path"], plain["path"]) and wide["cost"] == plain["cost"]
+    centre = np.concatenate(([0], plain["path"]))
+    lo, hi = np.maximum(centre - 3, 0), np.minimum(centre + 3, g - 1)
+    lo[-1], hi[-1] = 0, g - 1  # the terminal condition decides the last stage
+    narrow = dp.solve_on_grid(prob, grid, battery, corridor=(lo, hi))
+    assert narrow["policy"].shape[1] == 7 < g
+    assert np.array_equal(narrow["path"], plain["path"])  # the optimum lies inside
+    shifted = dp.solve_on_grid(prob, grid, battery, corridor=(lo + 5, hi + 5))
+    inside = (shifted["path"] >= lo[1:] + 5) & (shifted["path"] <= hi[1:] + 5)
+    assert inside[:-1].all() and shifted["cost"] >= plain["cost"]
+
+
+def test_the_refinement_takes_dp_to_the_optimum_on_short_stages():
+    """Family seed 151 (135 stages of 0.4 to 22 s, terminal free): on 1001 points dp was 0.26 %
+    above nlp, converging only slowly with the grid (issue 12). The refinement (8x finer, a
+    corridor of 8 spacings) gains more than 0.2 %; refine=1 is the plain DP."""
+    from emsopt.family import random_problem
+
+    prob = random_problem(151)
+    plain = emsopt.solve(prob, "dp", refine=1)
+    refined = emsopt.solve(prob, "dp")
+    assert not plain.info["refined"] and plain.info["refined_grid_points"] is None
+    assert not any(h.get("refined") for h in plain.info["history"])
+    assert refined.info["refined"] and refined.info["refined_grid_points"] > 7900
+    assert refined.status == "ok" and prob.terminal_ok(refined.e_sc[-1])
+    assert refined.objective_J < plain.objective_J - 2e-3 * abs(plain.objective_J)
+    kept = refined.info["history"][refined.info["chosen_pass"] - 1]
+    assert kept["refined"] and kept["simulated_J"] == refined.objective_J
+
+
+def test_a_full_target_is_reached_on_a_fine_grid():
+    """The grid's spacing was e[1] - e[0], whose rounding over 8,016 spacings moved the top of
+    the grid by 1e-8 of a spacing, past the bands' tolerance: dp on family seed 0 (terminal
+    full) at 8017 points said no path reached the target (issue 12: never falsely infeasible)."""
+    from emsopt.family import random_problem
+
+    prob = random_problem(0)
+    assert prob.terminal_sc == "full"
+    r = emsopt.solve(prob, "dp", grid_points=8017, refine=1)
+    assert r.info["grid_points"] == 8017 and r.status == "ok"
+    assert prob.terminal_ok(r.e_sc[-1])
+
+
+@pytest.mark.parametrize(
+    "option, value",
+    [("refine", 0), ("refine", 2.5), ("refine", 65), ("refine_radius", 0), ("refine_radius", True)],
+)
+def test_bad_refinement_options_are_refused(option, value):
+    with pytest.raises(InvalidParameterError, match=option):
+        emsopt.solve(lap_problem(), "dp", grid_points=51, **{option: value})
 
 
 # --- outputs ------------------------------------------------------------------------------------
@@ -245,6 +312,11 @@ def test_the_plant_serves_the_dp_plan_of_a_full_battery_as_it_is():
     repaired = plan.info["history"][plan.info["chosen_pass"] - 2]
     assert kept["repair"] == "windows" and kept["windows"] == [(0, 205)]
     assert repaired["clipped_stages"] > 0 and kept["simulated_J"] <= repaired["simulated_J"]
+    # the plan kept is the refinement's (8x finer grid, in a corridor), which the plant clipped
+    # at the same stages and the same windows repaired; it is better than the full grid's
+    assert kept["refined"] and repaired["refined"] and plan.info["refined"]
+    full = [h for h in plan.info["history"] if h["fine"] and not h.get("refined")]
+    assert kept["simulated_J"] < min(h["simulated_J"] for h in full if not h["clipped_stages"])
     table = emsopt.simulate(problem, plan).table
     assert np.array_equal(table[:, COL["P_cv"]], plan.P_cv)
 
@@ -255,8 +327,8 @@ def test_where_no_window_repairs_the_plan_the_whole_route_does(monkeypatch):
     from emsopt.methods import dp as dp_module
 
     problem = emsopt.load_scenario("bus-vecto-urban").problem()
-    windows = emsopt.solve(problem, "dp")
+    windows = emsopt.solve(problem, "dp", refine=1)
     monkeypatch.setattr(dp_module, "_window_repair", lambda *a, **k: None)
-    route = emsopt.solve(emsopt.load_scenario("bus-vecto-urban").problem(), "dp")
+    route = emsopt.solve(emsopt.load_scenario("bus-vecto-urban").problem(), "dp", refine=1)
     assert route.info["history"][-1]["repair"] == "route" and route.info["clipped_stages"] == 0
     assert windows.objective_J == pytest.approx(route.objective_J, rel=1e-9)

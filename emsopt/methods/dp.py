@@ -13,7 +13,8 @@ rises with j, so the scan of a row stops at the battery's discharge limit.
 
 The battery's Voc and R depend on its SoC; the default 1-D DP evaluates them (and the
 battery's limits) along a nominal SoC trajectory and iterates: solve, simulate, take the
-simulated SoC as the new nominal, until the path stops changing.
+simulated SoC as the new nominal, until the path stops changing. A last pass on a grid
+``refine`` times finer keeps only a corridor of states around the chosen path (section 6b).
 """
 
 from __future__ import annotations
@@ -137,7 +138,7 @@ def _battery_cost(pb, pb_lo, pb_hi, brake_cap, voc, voc2, four_r, inv_2r, c_i, w
 def best_transition_fast(
     ei, j0, j1, grid, dt, p_d, brake_cap, voc, rb, pb_lo, pb_hi, c_i, wear, c, r_sc,
     seg_s, seg_b, seg_inv_b, seg_inv_2s, seg_t_dis, seg_t_chg, pt_dis, pt_chg, psc_need,
-    psc_allow, cost_next_inf, work,
+    psc_allow, cost_next_inf, work, w0=0,
 ):  # fmt: skip
     """best_transition with the same mathematics, arranged for SIMD: the row is cut where the
     SC power changes sign and where the converter map changes segment (P_sc is monotone in j),
@@ -147,10 +148,11 @@ def best_transition_fast(
     psc_need / psc_allow: the SC terminal power at which the battery reaches its discharge
     limit / the brakes their capacity (stage constants); j outside them is cut from the row
     (one index of slack; the exact test stays in the loop). pt_dis / pt_chg: the SC internal
-    power at each segment's end for this energy (row_thresholds), which cut the row."""
+    power at each segment's end for this energy (row_thresholds), which cut the row.
+    ``work``: scratch for the row's costs, entry j - w0 for column j (j0 - w0 .. j1 - w0)."""
     v2 = 2.0 * ei / c
     v = math.sqrt(v2)
-    de = grid[1] - grid[0]
+    de = (grid[-1] - grid[0]) / (grid.size - 1)  # as SCGrid.resolution_j
     # battery discharge limit: P_sc >= psc_need  <=>  j <= ... (nan: cannot bind)
     if psc_need == psc_need:
         p_need = v * _source_current(psc_need, v, r_sc)
@@ -187,8 +189,8 @@ def best_transition_fast(
             p = (ei - grid[j]) * inv_dt
             psc = p - k_r * p * p
             pcv = psc * b_m / (1.0 - s_m * psc)
-            work[j] = _battery_cost(p_d - pcv, pb_lo, pb_hi, brake_cap, voc, voc2, four_r,
-                                    inv_2r, c_i, wear, dt) + cost_next_inf[j]  # fmt: skip
+            work[j - w0] = _battery_cost(p_d - pcv, pb_lo, pb_hi, brake_cap, voc, voc2, four_r,
+                                         inv_2r, c_i, wear, dt) + cost_next_inf[j]  # fmt: skip
         hi = lo - 1
     # --- charge side (P_sc < 0), |P_sc| rises with j --------------------------------------
     lo = max(j0, jz + 1)
@@ -210,11 +212,11 @@ def best_transition_fast(
                 pcv = -a * ib_m
             else:
                 pcv = -(math.sqrt(b_m * b_m + 4.0 * s_m * a) - b_m) * i2s_m
-            work[j] = _battery_cost(p_d - pcv, pb_lo, pb_hi, brake_cap, voc, voc2, four_r,
-                                    inv_2r, c_i, wear, dt) + cost_next_inf[j]  # fmt: skip
+            work[j - w0] = _battery_cost(p_d - pcv, pb_lo, pb_hi, brake_cap, voc, voc2, four_r,
+                                         inv_2r, c_i, wear, dt) + cost_next_inf[j]  # fmt: skip
         lo = hi + 1
-    best, best_j = row_argmin(work, j0, j1)
-    return best, best_j, j1 - j0 + 1
+    best, best_j = row_argmin(work, j0 - w0, j1 - w0)
+    return best, (best_j + w0 if best_j >= 0 else -1), j1 - j0 + 1
 
 
 @njit(cache=True)
@@ -279,39 +281,43 @@ def battery_cuts(p_d, pb_lo, pb_hi, brake_cap, p_bp, eta):
 def backward_pass(
     k_first, k_last, grid, reach_lo, reach_hi, dt, p_d, brake_cap, voc, rb, pb_lo, pb_hi, c_i,
     wear, c, r_sc, e_min, e_max, i_max, psc_lo, psc_hi, p_bp, eta, seg, pt_dis, pt_chg, cap_lo,
-    cap_hi, cost, valid, policy, cost_map, k_off,
+    cap_hi, cost, valid, policy, cost_map, k_off, compact,
 ):  # fmt: skip
     """Stages k_last .. k_first (backward) for every grid state within the forward-reachable
     range [reach_lo[k], reach_hi[k]] (rows in parallel threads). ``cost`` and ``valid`` hold
     the cost-to-go of stage k_last + 1 on entry and of stage k_first on exit;
-    ``policy[k - k_off, i]`` gets the best next index (-1: no feasible path);
+    ``policy[k - k_off, i]`` gets the best next index (-1: no feasible path), or
+    ``policy[k - k_off, i - reach_lo[k]]`` when ``compact`` (a corridor's rows only);
     ``cost_map[k - k_off]`` the cost-to-go when it has rows. ``seg`` holds the converter's
     segment coefficients (SCGrid.seg). Returns the transitions evaluated."""
     g = grid.size
-    de = grid[1] - grid[0]
+    de = (grid[-1] - grid[0]) / (grid.size - 1)  # as SCGrid.resolution_j
     store = cost_map.shape[0] > 0
     nxt = np.empty(g)
     best_row = np.empty(g)
     best_j = np.empty(g, dtype=np.int64)
     evaluated = 0
+    v_lo, v_hi = g, -1  # the next stage's states with a feasible path lie in [v_lo, v_hi]
+    for i in range(g):
+        if valid[i]:
+            v_lo = min(v_lo, i)
+            v_hi = max(v_hi, i)
     for k in range(k_last, k_first - 1, -1):
-        v_lo, v_hi = g, -1  # the next stage's states with a feasible path lie in [v_lo, v_hi]
-        for i in range(g):
+        # only [v_lo, v_hi] is read (the rows' columns are cut to it) and reset: a corridor's
+        # stage costs its width here, not the grid's
+        for i in range(v_lo, v_hi + 1):
             nxt[i] = cost[i] if valid[i] else np.inf
-            if valid[i]:
-                v_lo = min(v_lo, i)
-                v_hi = max(v_hi, i)
         need, allow = battery_cuts(p_d[k], pb_lo[k], pb_hi[k], brake_cap[k], p_bp, eta)
         lo_k, hi_k = reach_lo[k], reach_hi[k]
         count = 0
         for i in prange(lo_k, hi_k + 1):
             j0, j1 = band_from_caps(grid[i], dt[k], grid[0], de, g, e_min, e_max, cap_lo[i],
                                     cap_hi[i])  # fmt: skip
+            j0, j1 = max(j0, v_lo), min(j1, v_hi)
             best, bj, n_eval = best_transition_fast(
-                grid[i], max(j0, v_lo), min(j1, v_hi), grid, dt[k], p_d[k], brake_cap[k],
-                voc[k], rb[k], pb_lo[k], pb_hi[k], c_i, wear, c, r_sc, seg[0], seg[1],
-                seg[2], seg[3], seg[4], seg[5], pt_dis[i], pt_chg[i], need, allow, nxt,
-                np.empty(g),
+                grid[i], j0, j1, grid, dt[k], p_d[k], brake_cap[k], voc[k], rb[k], pb_lo[k],
+                pb_hi[k], c_i, wear, c, r_sc, seg[0], seg[1], seg[2], seg[3], seg[4], seg[5],
+                pt_dis[i], pt_chg[i], need, allow, nxt, np.empty(max(j1 - j0 + 1, 1)), j0,
             )  # fmt: skip
             count += n_eval
             best_row[i] = best
@@ -320,14 +326,19 @@ def backward_pass(
         # loops, not array expressions: numba makes each of those a parallel region of its own,
         # and waking the threads (OpenMP, waiting passively) two more times a stage made a
         # coarse pass 2.3x slower (BENCHMARKS.md, dp)
-        for i in range(g):
+        col0 = lo_k if compact else 0
+        for i in range(v_lo, v_hi + 1):
             valid[i] = False
+        for i in range(policy.shape[1]):
             policy[k - k_off, i] = -1
+        v_lo, v_hi = g, -1
         for i in range(lo_k, hi_k + 1):
             if best_j[i] >= 0:
                 cost[i] = best_row[i]
                 valid[i] = True
-                policy[k - k_off, i] = best_j[i]
+                policy[k - k_off, i - col0] = best_j[i]
+                v_lo = min(v_lo, i)
+                v_hi = max(v_hi, i)
         if store:
             for i in range(g):
                 cost_map[k - k_off, i] = cost[i] if valid[i] else np.nan
@@ -336,15 +347,23 @@ def backward_pass(
 
 @njit(cache=True)
 def forward_reach(e0, k0, n, grid, dt, c, r_sc, e_min, e_max, i_max, psc_lo, psc_hi,
-                  reach_lo, reach_hi):  # fmt: skip
+                  reach_lo, reach_hi, keep_lo=None, keep_hi=None):  # fmt: skip
     """Grid index range each stage k0+1 .. n can reach from energy e0 at stage k0 (SC limits
-    only); entries k0+1 .. n of reach_lo / reach_hi are written."""
+    only); entries k0+1 .. n of reach_lo / reach_hi are written. ``keep_lo`` / ``keep_hi``
+    (per stage, optional): the states kept (a corridor), which the ranges are cut to, so that
+    a stage costs the corridor's width, not the reach's."""
     g = grid.size
-    de = grid[1] - grid[0]
+    de = (grid[-1] - grid[0]) / (grid.size - 1)  # as SCGrid.resolution_j
     lo, hi = sc_band(e0, dt[k0], grid[0], de, g, c, r_sc, e_min, e_max, i_max, psc_lo, psc_hi)
     reach_lo[k0 + 1] = lo
     reach_hi[k0 + 1] = hi
-    for k in range(k0 + 1, n):
+    for k in range(k0 + 1, n + 1):
+        if keep_lo is not None:
+            reach_lo[k] = max(reach_lo[k], keep_lo[k])
+        if keep_hi is not None:
+            reach_hi[k] = min(reach_hi[k], keep_hi[k])
+        if k == n:
+            break
         new_lo, new_hi = g, -1
         for i in range(reach_lo[k], reach_hi[k] + 1):
             j0, j1 = sc_band(grid[i], dt[k], grid[0], de, g, c, r_sc, e_min, e_max, i_max,
@@ -414,13 +433,16 @@ def energy_grid(problem, points: int) -> np.ndarray:
 class SCGrid:
     """The SC energy grid of a problem and its constant SC/converter arguments."""
 
-    def __init__(self, problem, points: int):
+    def __init__(self, problem, points: int, *, rows: int | None = None):
+        """``rows``: the states a stage keeps at most (a corridor's width; default ``points``),
+        which with the stages sizes the DP's tables and is checked against MAX_DP_CELLS."""
         from ..limits import MAX_DP_CELLS, check_size
 
         sc = problem.supercapacitor
         points = integer("dp: grid_points", points, minimum=3)
-        check_size("dp: grid_points", points * problem.n, MAX_DP_CELLS, "DP cells",
-                   f"{points:,} points x {problem.n:,} stages; give fewer grid points")  # fmt: skip
+        rows = points if rows is None else min(rows, points)
+        check_size("dp: grid_points", rows * problem.n, MAX_DP_CELLS, "DP cells",
+                   f"{rows:,} points x {problem.n:,} stages; give fewer grid points")  # fmt: skip
         self.e = energy_grid(problem, points)
         self.points = int(self.e.size)
         conv = problem.powertrain.converter
@@ -433,7 +455,10 @@ class SCGrid:
         self.seg = converter_segments(p_bp, eta)
         self.thresholds = row_thresholds(self.e, sc.capacitance_f, sc.esr_ohm, self.seg[4],
                                          self.seg[5])  # fmt: skip
-        self.resolution_j = self.e[1] - self.e[0]
+        # the spacing from the ends: e[1] - e[0] carries the rounding of e[0] and e[1], which
+        # over 8,000 spacings moved the top end by 1e-8 of a spacing, past the bands'
+        # tolerance (1e-9), and left no path to a 'full' terminal target
+        self.resolution_j = (self.e[-1] - self.e[0]) / (self.points - 1)
         caps = [sc_power_caps(e, *self.sc_args[:2], *self.sc_args[4:]) for e in self.e]
         self.caps = (np.array([x[0] for x in caps]), np.array([x[1] for x in caps]))
 
@@ -481,12 +506,16 @@ def _convex_nominal(problem):
 
 
 def solve_on_grid(problem, grid: SCGrid, battery, *, k0=0, e0=None, k_end=None,
-                  terminal_valid=None, store_maps=False, progress=None):  # fmt: skip
+                  terminal_valid=None, store_maps=False, progress=None,
+                  corridor=None):  # fmt: skip
     """One DP over stages k0 .. k_end - 1 from SC energy e0 (default: the problem's start) to
     the terminal mask at k_end (default: the problem's terminal condition at the route's end).
+    ``corridor``: None (every reachable state) or two integer arrays (lo, hi) over stages
+    0 .. k_end: the grid indices each stage's states are kept within (the refinement pass).
 
     Returns a dict: path (grid indices of stages k0+1 .. k_end), P_cv per stage, cost (the DP's
-    cost from e0), policy (row k - k0 for stage k; int16/int32, -1 where no feasible path),
+    cost from e0), policy (row k - k0 for stage k; int16/int32, -1 where no feasible path; with
+    a corridor, column i - lo[k] for state i),
     transitions, optional cost_map (row k - k0: the cost-to-go of stage k, NaN where no
     feasible path; row 0 stays NaN: stage k0 starts from e0). Raises InfeasibleProblemError
     naming the stage where the grid or the terminal condition leaves no feasible path."""
@@ -499,10 +528,17 @@ def solve_on_grid(problem, grid: SCGrid, battery, *, k0=0, e0=None, k_end=None,
     c, r_sc = grid.sc_args[0], grid.sc_args[1]
     p_bp, eta = grid.conv_args
     dtype = np.int16 if g < 32767 else np.int32
-    policy = np.full((n - k0, g), -1, dtype=dtype)
     reach_lo = np.zeros(n + 1, dtype=np.int64)
     reach_hi = np.full(n + 1, -1, dtype=np.int64)
-    forward_reach(e0, k0, n, grid.e, st.dt, *grid.sc_args, reach_lo, reach_hi)
+    compact = corridor is not None
+    if compact:  # the rows kept: the corridor within the reachable range
+        forward_reach(e0, k0, n, grid.e, st.dt, *grid.sc_args, reach_lo, reach_hi,
+                      np.asarray(corridor[0], dtype=np.int64),
+                      np.asarray(corridor[1], dtype=np.int64))  # fmt: skip
+    else:
+        forward_reach(e0, k0, n, grid.e, st.dt, *grid.sc_args, reach_lo, reach_hi)
+    width = int(max((reach_hi - reach_lo)[k0 + 1 : n].max(initial=0), 0)) + 1 if compact else g
+    policy = np.full((n - k0, width), -1, dtype=dtype)
     cost = np.zeros(g)
     valid = grid.terminal_valid(problem) if terminal_valid is None else terminal_valid.copy()
     cost_map = np.full((n - k0 + 1, g) if store_maps else (0, g), np.nan)
@@ -518,10 +554,10 @@ def solve_on_grid(problem, grid: SCGrid, battery, *, k0=0, e0=None, k_end=None,
             evaluated += backward_pass(
                 first, last, grid.e, reach_lo, reach_hi, st.dt, st.P_D, st.brake_cap, voc, rb,
                 pb_lo, pb_hi, problem.current_weight, wear, *grid.sc_args, p_bp, eta, grid.seg,
-                *grid.thresholds, *grid.caps, cost, valid, policy, cost_map, k0,
+                *grid.thresholds, *grid.caps, cost, valid, policy, cost_map, k0, compact,
             )  # fmt: skip
             if not valid[reach_lo[first] : reach_hi[first] + 1].any():
-                _no_path(problem, grid, policy, reach_lo, reach_hi, first, last, k0)
+                _no_path(problem, grid, policy, reach_lo, reach_hi, first, last, k0, compact)
             bar.update(n - first)
             last = first - 1
         # stage k0 from the exact initial energy
@@ -536,14 +572,16 @@ def solve_on_grid(problem, grid: SCGrid, battery, *, k0=0, e0=None, k_end=None,
         evaluated += n_eval
         bar.update(n - k0)
         if bj < 0:
-            _no_path(problem, grid, policy, reach_lo, reach_hi, k0, n - 1, k0, initial=True)
+            _no_path(problem, grid, policy, reach_lo, reach_hi, k0, n - 1, k0, compact,
+                     initial=True)  # fmt: skip
     except BaseException:
         bar.close()
         raise
     path = np.empty(n - k0, dtype=np.int64)
     path[0] = bj
     for k in range(k0 + 1, n):
-        path[k - k0] = policy[k - k0, path[k - k0 - 1]]
+        col0 = reach_lo[k] if compact else 0
+        path[k - k0] = policy[k - k0, path[k - k0 - 1] - col0]
     energies = np.concatenate(([e0], grid.e[path]))
     p_cv = np.array([
         transition_bus_power(energies[m], energies[m + 1], st.dt[k0 + m], c, r_sc, p_bp, eta)
@@ -555,7 +593,8 @@ def solve_on_grid(problem, grid: SCGrid, battery, *, k0=0, e0=None, k_end=None,
     return out
 
 
-def _no_path(problem, grid, policy, reach_lo, reach_hi, first, last, k0, initial=False):
+def _no_path(problem, grid, policy, reach_lo, reach_hi, first, last, k0, compact=False,
+             initial=False):  # fmt: skip
     """Raise InfeasibleProblemError naming the stage where the path breaks: the latest stage
     whose reachable states have no feasible path on (a stage's transitions cannot reach the
     states of the next stage that still lead to the terminal condition), or k0 when only the
@@ -565,7 +604,8 @@ def _no_path(problem, grid, policy, reach_lo, reach_hi, first, last, k0, initial
         stage = first
         for k in range(last, first - 1, -1):
             lo, hi = reach_lo[k], reach_hi[k]
-            if lo > hi or not (policy[k - k0, lo : hi + 1] >= 0).any():
+            col0 = lo if compact else 0
+            if lo > hi or not (policy[k - k0, lo - col0 : hi - col0 + 1] >= 0).any():
                 stage = k
                 break
     raise InfeasibleProblemError(
@@ -576,8 +616,81 @@ def _no_path(problem, grid, policy, reach_lo, reach_hi, first, last, k0, initial
     )
 
 
+def _improves(new, old, fewer_clipped=False) -> bool:
+    """Whether a pass's plan (a history entry) is kept over ``old``'s: feasible where that
+    was, and either fewer clipped stages at no more cost (``fewer_clipped``: a repair) or a
+    lower cost with no more clipped stages (a refinement)."""
+    if new["feasible"] < old["feasible"]:
+        return False
+    if fewer_clipped:
+        return (new["simulated_J"] <= old["simulated_J"]
+                and new["clipped_stages"] < old["clipped_stages"])  # fmt: skip
+    return (new["simulated_J"] < old["simulated_J"]
+            and new["clipped_stages"] <= old["clipped_stages"])  # fmt: skip
+
+
+#: the refined grid's points at most (refine is lowered to stay within it)
+MAX_REFINED_POINTS = 100_001
+#: corridor passes at most: each is centred on the path of the one before
+MAX_REFINE_PASSES = 3
+
+
+def _refine(problem, grid, sol, ref, factor, radius, rtol, progress):
+    """The refinement (formulations/dp.md, section 6b): the DP again on a grid ``factor``
+    times finer, its states kept within ``radius`` spacings of ``grid`` around the path of
+    ``sol`` (a fine pass; ``ref`` its history entry), along the battery SoC that path had in the
+    plant; again around each new path while it gains more than rtol and meets the corridor's
+    edge. Returns ([(history entry, solution) per corridor pass], the refined grid's points),
+    ([], None) where the refined grid would be no finer or the tables too large."""
+    from ..errors import EmsoptError
+    from ..simulate import simulate
+
+    n = problem.n
+    factor = min(factor, (MAX_REFINED_POINTS - 1) // (grid.points - 1))
+    if factor < 2:
+        return [], None
+    width = 2 * radius * factor + 3  # rows a stage keeps at most
+    try:
+        fine = SCGrid(problem, (grid.points - 1) * factor + 1, rows=width)
+    except EmsoptError:  # more cells than the limit allows: no refinement
+        return [], None
+    half = radius * grid.resolution_j * (1.0 + 1e-12)
+    path_e = grid.e[sol["path"]]
+    soc = simulate(problem, Plan(sol["P_cv"])).soc[:-1]
+    steps = []
+    for it in range(MAX_REFINE_PASSES):
+        lo = np.zeros(n + 1, dtype=np.int64)
+        hi = np.full(n + 1, fine.points - 1, dtype=np.int64)
+        lo[1:] = np.searchsorted(fine.e, path_e - half, "left")
+        hi[1:] = np.searchsorted(fine.e, path_e + half, "right") - 1
+        bar = Progress(n, f"dp refinement {it + 1} ({fine.points} points, +-{radius} "
+                       "spacings)", progress)  # fmt: skip
+        battery = battery_along(problem, soc)
+        try:
+            new = solve_on_grid(problem, fine, battery, corridor=(lo, hi), progress=bar)
+        except InfeasibleProblemError:  # the finer grid's points miss a narrow passage
+            break
+        new["battery"] = battery
+        entry, sim = _pass_entry(problem, fine, new)
+        steps.append((entry, new))
+        if entry["clipped_stages"]:  # repaired on windows as a full pass is (build)
+            window = _window_repair(problem, fine, new, sim.soc[:-1], corridor=(lo, hi))
+            if window is not None:
+                w_entry, w_sim = _pass_entry(problem, fine, window)
+                steps.append((dict(w_entry, repair="windows", windows=window["windows"]), window))
+                if _improves(w_entry, entry, fewer_clipped=True):
+                    entry, new, sim = w_entry, window, w_sim
+        gain = ref["simulated_J"] - entry["simulated_J"]
+        edge = ((new["path"] == lo[1:]) & (lo[1:] > 0)) | (
+            (new["path"] == hi[1:]) & (hi[1:] < fine.points - 1))  # fmt: skip
+        if not _improves(entry, ref) or gain <= rtol * abs(ref["simulated_J"]) or not edge.any():
+            break
+        ref, path_e, soc = entry, fine.e[new["path"]], sim.soc[:-1]
+    return steps, fine.points
+
+
 def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_model,
-          soc_points, store_maps, progress) -> Plan:  # fmt: skip
+          soc_points, store_maps, refine, refine_radius, progress) -> Plan:  # fmt: skip
     """The DP's Plan for ``problem`` (see the module doc)."""
     from ..simulate import simulate
 
@@ -604,6 +717,8 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
                    f"{problem.n + 1:,} stages; give fewer points")  # fmt: skip
         return dp2d.build(problem, grid, soc_points,
                           progress=progress)  # fmt: skip
+    refine = integer("dp: refine", refine, minimum=1, maximum=64)
+    refine_radius = integer("dp: refine_radius", refine_radius, minimum=1, maximum=1000)
     rtol = float(rtol)
     if not (rtol >= 0.0 and math.isfinite(rtol)):
         raise InvalidParameterError(f"dp: rtol={rtol!r}; valid is a finite number >= 0")
@@ -649,10 +764,8 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
             sol = solve_on_grid(problem, on, battery, store_maps=store_maps, progress=bar)
         sol["battery"] = battery  # the battery model it planned with (a repair's reference)
         transitions += sol["transitions"]
-        sim = simulate(problem, Plan(sol["P_cv"]))
-        history.append({"grid_points": on.points, "predicted_J": sol["cost"],
-                        "simulated_J": sim.objective_J, "feasible": sim.feasible,
-                        "clipped_stages": _clipped(sim, sol["P_cv"])})  # fmt: skip
+        entry, sim = _pass_entry(problem, on, sol)
+        history.append(entry)
         passes.append(sol if on is grid else None)
         socs.append(sim.soc[:-1] if on is grid else None)
         if previous is not None and not final:
@@ -675,34 +788,35 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
         # actually had, first on windows around the clipped stages (their ends pinned to the
         # plan's own energies), then, where that is not kept, over the whole route; a repair
         # is kept if it simulates no worse with fewer clipped stages
-        def better(new, old):
-            return (new["feasible"] >= old["feasible"] and new["simulated_J"] <= old["simulated_J"]
-                    and new["clipped_stages"] < old["clipped_stages"])  # fmt: skip
-
         old = history[best]
         window = None if store_maps else _window_repair(problem, grid, passes[best], socs[best])
         if window is not None:
             transitions += window["transitions"]
-            sim = simulate(problem, Plan(window["P_cv"]))
-            history.append({"grid_points": grid.points, "predicted_J": window["cost"],
-                            "simulated_J": sim.objective_J, "feasible": sim.feasible,
-                            "clipped_stages": _clipped(sim, window["P_cv"]), "fine": True,
-                            "repair": "windows", "windows": window["windows"]})  # fmt: skip
+            entry, _ = _pass_entry(problem, grid, window)
+            history.append(dict(entry, fine=True, repair="windows", windows=window["windows"]))
             passes.append(window)
-            if better(history[-1], old):
+            if _improves(history[-1], old, fewer_clipped=True):
                 best = len(history) - 1
         if best != len(history) - 1 or window is None:
             bar = Progress(problem.n, f"dp pass {len(history) + 1} (repair)", progress)
             sol = solve_on_grid(problem, grid, battery_along(problem, socs[best]),
                                 store_maps=store_maps, progress=bar)  # fmt: skip
             transitions += sol["transitions"]
-            sim = simulate(problem, Plan(sol["P_cv"]))
-            history.append({"grid_points": grid.points, "predicted_J": sol["cost"],
-                            "simulated_J": sim.objective_J, "feasible": sim.feasible,
-                            "clipped_stages": _clipped(sim, sol["P_cv"]), "fine": True,
-                            "repair": "route"})  # fmt: skip
+            entry, _ = _pass_entry(problem, grid, sol)
+            history.append(dict(entry, fine=True, repair="route"))
             passes.append(sol)
-            if better(history[-1], old):
+            if _improves(history[-1], old, fewer_clipped=True):
+                best = len(history) - 1
+    chosen = best
+    refined_points = None
+    if refine > 1:  # a pass on a finer grid in a corridor around the chosen path
+        steps, refined_points = _refine(problem, grid, passes[best], history[best], refine,
+                                        refine_radius, rtol, progress)  # fmt: skip
+        for h, s in steps:
+            transitions += s["transitions"]
+            history.append(dict(h, fine=True, refined=True))
+            passes.append(s)
+            if _improves(history[-1], history[best]):
                 best = len(history) - 1
     sol = passes[best]
     # the plan as the plant runs it: a request the plant clipped is replaced by what it served
@@ -717,18 +831,19 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
         "grid_points": grid.points, "grid_resolution_J": grid.resolution_j,
         "iterations": len(history), "converged": converged, "history": history,
         "chosen_pass": best + 1, "clipped_stages": history[best]["clipped_stages"],
+        "refined_grid_points": refined_points, "refined": best != chosen,
         "transitions": transitions,
-        "transitions_per_s": transitions / elapsed, "policy": sol["policy"],
+        "transitions_per_s": transitions / elapsed, "policy": passes[chosen]["policy"],
     }  # fmt: skip
     if store_maps:
-        info["cost_to_go_J"] = sol["cost_map"]
+        info["cost_to_go_J"] = passes[chosen]["cost_map"]  # the full grid's, as the policy
     return Plan(p_cv, predicted_objective_J=sol["cost"], info=info)
 
 
 REPAIR_MARGIN = 200  # stages before and after a clipped stage that its repair re-solves
 
 
-def _window_repair(problem, grid, sol, soc, margin: int = REPAIR_MARGIN):
+def _window_repair(problem, grid, sol, soc, margin: int = REPAIR_MARGIN, corridor=None):
     """``sol``'s plan (a fine pass) re-solved along the battery SoC ``soc`` it had in the plant,
     on windows of ``margin`` stages around each stage the plant clipped (overlapping windows
     merged): each window starts from the plan's energy at its first stage and ends at the plan's
@@ -739,7 +854,7 @@ def _window_repair(problem, grid, sol, soc, margin: int = REPAIR_MARGIN):
     optimality ``sol``'s own path between the pins is optimal, plus the window's new cost),
     policy (``sol``'s: the feedback table of the pass repaired, which the plan leaves inside
     the windows), transitions, and ``windows``; None where a window has no path (the route's
-    repair then decides)."""
+    repair then decides). ``corridor``: solve_on_grid's, for a refinement's pass."""
     from ..simulate import simulate
 
     n = problem.n
@@ -761,9 +876,10 @@ def _window_repair(problem, grid, sol, soc, margin: int = REPAIR_MARGIN):
             pin = np.zeros(grid.points, dtype=bool)
             pin[path[b - 1]] = True
         try:
-            w = solve_on_grid(problem, grid, battery, k0=a, e0=e_a, k_end=b, terminal_valid=pin)
+            w = solve_on_grid(problem, grid, battery, k0=a, e0=e_a, k_end=b, terminal_valid=pin,
+                              corridor=corridor)  # fmt: skip
             was = solve_on_grid(problem, grid, sol["battery"], k0=a, e0=e_a, k_end=b,
-                                terminal_valid=pin)  # fmt: skip
+                                terminal_valid=pin, corridor=corridor)  # fmt: skip
         except InfeasibleProblemError:
             return None
         path[a:b], p_cv[a:b] = w["path"], w["P_cv"]
@@ -771,6 +887,18 @@ def _window_repair(problem, grid, sol, soc, margin: int = REPAIR_MARGIN):
         cost += w["cost"] - was["cost"]
     return {"path": path, "P_cv": p_cv, "cost": cost, "policy": sol["policy"],
             "transitions": transitions, "windows": [tuple(w) for w in windows]}  # fmt: skip
+
+
+def _pass_entry(problem, grid, sol):
+    """(the history entry of a pass's solution ``sol`` on ``grid``, its simulation): grid
+    points, predicted and simulated objective, feasibility, clipped stages."""
+    from ..simulate import simulate
+
+    sim = simulate(problem, Plan(sol["P_cv"]))
+    entry = {"grid_points": grid.points, "predicted_J": sol["cost"],
+             "simulated_J": sim.objective_J, "feasible": sim.feasible,
+             "clipped_stages": _clipped(sim, sol["P_cv"])}  # fmt: skip
+    return entry, sim
 
 
 def _clipped_stages(sim, p_cv) -> np.ndarray:
@@ -796,6 +924,9 @@ OPTIONS = {
                       "'2d': DP over (battery SoC, SC energy), for short routes"),
     "soc_points": (41, "battery SoC grid points of the 2-D DP"),
     "store_maps": (False, "keep the cost-to-go map (stages x grid) in info['cost_to_go_J']"),
+    "refine": (8, "after the passes on grid_points, the DP again on a grid this many times "
+               "finer, its states kept in a corridor around the chosen path (1: none)"),
+    "refine_radius": (8, "the corridor's half-width, in spacings of the grid_points grid"),
     "progress": ("auto", "a progress bar on stderr: 'auto' where stderr is a terminal, true, "
                  "false"),
 }  # fmt: skip

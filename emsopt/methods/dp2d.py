@@ -81,7 +81,7 @@ def backward_2d(
 ):  # fmt: skip
     """One stage k of the 2-D DP over every (SoC, E) grid state; returns transitions."""
     g = grid.size
-    de = grid[1] - grid[0]
+    de = (grid[-1] - grid[0]) / (grid.size - 1)  # as SCGrid.resolution_j
     d_soc = socs[1] - socs[0]
     evaluated = 0
     for s in range(socs.size):
