@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from emsopt.family import bound_counts, parse_seeds, run_family, summary
+from emsopt.family import bound_counts, draws, parse_seeds, run_family, summary
 
 
 def main():
@@ -45,6 +45,15 @@ def main():
     print(f"tightness (best method's gap per problem, {best.size} problems): median "
           f"{best.median():.4f} %, 90th percentile {best.quantile(0.9):.4f} %, max "
           f"{best.max():.4f} %")  # fmt: skip
+    # per terminal condition (issue 12: the targets hold on each): median / max gap per method
+    terminal = df["seed"].map({s: draws(int(s))["terminal_sc"] for s in df["seed"].unique()})
+    by_end = gap.groupby([df["method"], terminal]).agg(["median", "max", "count"]).unstack()
+    print("gap by terminal condition, median / max [%] (ok rows):")
+    for m in by_end.index:
+        print(f"  {m:>12}: " + ", ".join(
+            f"{t} {by_end.loc[m, ('median', t)]:.4f} / {by_end.loc[m, ('max', t)]:.4f} "
+            f"({int(by_end.loc[m, ('count', t)])})" for t in ("sustain", "full", "free")
+            if ("median", t) in by_end.columns))  # fmt: skip
     worst = best.sort_values().tail(5)
     best_j = obj.where(ok).groupby(df["seed"]).min()
     lb = bound.groupby(df["seed"]).first()
