@@ -359,7 +359,7 @@ def wear_shape_knots(model: CycleLifeModel, c_max: float, samples: int):
     d1a = _first_derivative(model, a)
     d1b = _first_derivative(model, b - 1e-12 * np.maximum(h, 1.0))
     g_lo, g_hi, sig_hi = _curvature_bounds(model, a, b)
-    sign = np.where(g_lo >= 0.0, 1, np.where(g_hi <= 0.0, -1, 0))
+    sign = _sign_of_curvature(g_lo, g_hi)
     convex = (sign == 1) & (d1b > d1a)
     with np.errstate(divide="ignore", invalid="ignore"):
         xc = (f[1:] - f[:-1] + d1a * a - d1b * b) / (d1a - d1b)
@@ -382,6 +382,12 @@ def _curvature_sign(model: CycleLifeModel, a, b):
     """Per interval [a, b] (0 <= a < b, each within one linear piece of B) 1 where f = c
     sigma(c) is proved convex on it, -1 where proved concave, 0 otherwise (_curvature_bounds)."""
     g_lo, g_hi, _ = _curvature_bounds(model, a, b)
+    return _sign_of_curvature(g_lo, g_hi)
+
+
+def _sign_of_curvature(g_lo, g_hi):
+    """1 where f'' = sigma g is proved >= 0 (g_lo >= 0), -1 where proved <= 0 (g_hi <= 0), 0
+    where the bounds on g straddle 0 (sigma > 0 always)."""
     return np.where(g_lo >= 0.0, 1, np.where(g_hi <= 0.0, -1, 0))
 
 
