@@ -214,8 +214,10 @@ def test_a_full_target_is_reached_on_a_fine_grid():
     [("refine", 0), ("refine", 2.5), ("refine", 65), ("refine_radius", 0), ("refine_radius", True)],
 )
 def test_bad_refinement_options_are_refused(option, value):
-    with pytest.raises(InvalidParameterError, match=option):
-        emsopt.solve(lap_problem(), "dp", grid_points=51, **{option: value})
+    for mode in ("nominal", "2d"):  # the 2-D mode has no refinement, but checks it too
+        with pytest.raises(InvalidParameterError, match=option):
+            emsopt.solve(lap_problem(), "dp", grid_points=51, battery_model=mode,
+                         **{option: value})  # fmt: skip
 
 
 # --- outputs ------------------------------------------------------------------------------------

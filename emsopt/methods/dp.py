@@ -707,6 +707,8 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
         raise InvalidParameterError(f"dp: {exc}") from None
     grid = SCGrid(problem, grid_points)
     iterations = integer("dp: max_iterations", max_iterations, minimum=1, maximum=100)
+    refine = integer("dp: refine", refine, minimum=1, maximum=64)  # not used by the 2-D mode
+    refine_radius = integer("dp: refine_radius", refine_radius, minimum=1, maximum=1000)
     if battery_model == "2d":
         from ..limits import MAX_DP_CELLS, check_size
         from . import dp2d
@@ -717,8 +719,6 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
                    f"{problem.n + 1:,} stages; give fewer points")  # fmt: skip
         return dp2d.build(problem, grid, soc_points,
                           progress=progress)  # fmt: skip
-    refine = integer("dp: refine", refine, minimum=1, maximum=64)
-    refine_radius = integer("dp: refine_radius", refine_radius, minimum=1, maximum=1000)
     rtol = float(rtol)
     if not (rtol >= 0.0 and math.isfinite(rtol)):
         raise InvalidParameterError(f"dp: rtol={rtol!r}; valid is a finite number >= 0")
