@@ -686,7 +686,7 @@ def _refine(problem, grid, sol, ref, factor, radius, rtol, progress):
         if not _improves(entry, ref) or gain <= rtol * abs(ref["simulated_J"]) or not edge.any():
             break
         ref, path_e, soc = entry, fine.e[new["path"]], sim.soc[:-1]
-    return steps, fine.points
+    return steps, (fine.points if steps else None)  # None: no pass ran (as the doc says)
 
 
 def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_model,
