@@ -175,8 +175,8 @@ def test_the_objective_adds_the_weighted_wear_and_the_bound_holds_at_every_weigh
         w = factor * w_econ
         problem = scenario.with_overrides({"wear_weight_j_per_pct": w}).problem()
         lb = lower_bound(problem)
-        results = [emsopt.solve(problem, m) for m in
-                   ("battery_only", "moving_average", "aecms", "dp", "convex")]  # fmt: skip
+        results = [emsopt.solve(problem, m, **({"grid_points": 201} if m == "dp" else {}))
+                   for m in ("battery_only", "moving_average", "aecms", "dp", "convex")]  # fmt: skip
         rated = problem.powertrain.converter.rated_power_w
         for scale in (0.05, 0.3):
             plan = emsopt.Plan(rng.uniform(-1, 1, problem.n) * rated * scale)

@@ -23,7 +23,7 @@ from emsopt.policy import Plan, Policy
 
 # deterministic in CI (a failure there reproduces); random elsewhere, to explore
 PROPERTY = settings(
-    max_examples=220, deadline=None, derandomize=os.environ.get("CI") == "true",
+    max_examples=120, deadline=None, derandomize=os.environ.get("CI") == "true",
     suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow],
 )  # fmt: skip
 

@@ -115,7 +115,10 @@ def test_unknown_solver():
         emsopt.solve(prob, "convex", solver="NOPE")
 
 
-@pytest.mark.parametrize("scenario", emsopt.bundled_scenarios(long=False))
+@pytest.mark.parametrize("scenario", [
+    pytest.param(s, marks=pytest.mark.slow) if s in SLOW_SCENARIOS else s
+    for s in emsopt.bundled_scenarios(long=False)
+])  # fmt: skip
 def test_the_energy_aware_battery_bound_holds_along_every_trajectory(scenario):
     """Along every method's simulated trajectory: z_k (chemical energy drawn so far) is at least
     z_min, and R / Voc^2 at the actual SoC is at least 1 / t(z_k), t the majorant's lines."""
@@ -183,7 +186,11 @@ def test_the_joint_envelope_lies_below_the_battery_cost_through_the_converter(sc
         assert np.all(env <= chem + 1e-6), (k, float(np.max(env - chem)))
 
 
-@pytest.mark.parametrize("scenario", emsopt.bundled_scenarios(long=False))
+# car-wltc (30 s: its methods' comparison) with the slow tests; car-udds stays in the default run
+@pytest.mark.parametrize("scenario", [
+    pytest.param(s, marks=pytest.mark.slow) if s == "car-wltc" else s
+    for s in emsopt.bundled_scenarios(long=False)
+])  # fmt: skip
 def test_every_trajectory_lies_in_its_soc_band_and_above_the_joint_envelope(scenario):
     """soc_band(problem, J) must contain every feasible trajectory whose objective is at most J:
     each method's own trajectory in the band of its own objective, every one in the band

@@ -137,8 +137,10 @@ def test_emsopt_family_cli_writes_one_row_per_seed_and_method_and_resumes(tmp_pa
     from emsopt.cli import main
 
     out = tmp_path / "fam.csv"
+    # the grid bound on 401 points, not "auto" (8441 on these short routes: 30 s against 13 s;
+    # test_grid_bound.py checks "auto" in a family run)
     argv = ["family", "--seeds", "0:2,5", "--methods", "battery_only,dp", "--out", str(out),
-            "--workers", "1"]  # fmt: skip
+            "--workers", "1", "--grid-bound", "401"]  # fmt: skip
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "battery_only" in text and "gap_median_pct" in text and "infeasible" in text

@@ -369,7 +369,11 @@ def test_zones_of_the_soc_band_tighten_the_grid_bound_on_a_near_zero_route():
     assert b1 + 2.0 < b16 <= dp.objective_J
 
 
-@pytest.mark.parametrize("seed", [18, *SEEDS[:6]])
+# seeds 3 and 5 take 20 to 30 s each (the refined cells of their long windows): run with the slow
+@pytest.mark.parametrize(
+    "seed",
+    [pytest.param(s, marks=pytest.mark.slow) if s in (3, 5) else s for s in (18, *SEEDS[:6])],
+)
 def test_the_refinement_keeps_every_trajectory_no_worse_than_the_upper_bound(seed):
     """kept_bands: every feasible trajectory whose objective is at most J_ub has its SC energy
     inside the kept band at every stage (here J_ub is the worst of dp, ecms and a random plan,

@@ -32,7 +32,16 @@ def test_notebook_is_committed_without_outputs_and_checks_its_claims(path):
     assert claims and all("assert " in c.source for c in claims)
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+#: the notebooks that take minutes even with the small settings (grid bounds with the wear,
+#: sizing by dp): marked slow, out of the default run; .ci/run executes them after it
+SLOW = {"06_energy_vs_battery_wear", "07_sc_sizing_convex_vs_dp"}
+
+
+@pytest.mark.parametrize(
+    "path",
+    [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW else p for p in NOTEBOOKS],
+    ids=lambda p: p.stem,
+)
 def test_notebook_executes(path, tmp_path, monkeypatch):
     import nbformat
     from nbclient import NotebookClient
