@@ -209,10 +209,66 @@ def test_a_full_target_is_reached_on_a_fine_grid():
     assert prob.terminal_ok(r.e_sc[-1])
 
 
+@pytest.mark.parametrize("seed", [0, 2, 7, 56, 151])
+def test_a_long_routes_corridors_find_the_whole_grids_plan_on_the_family(seed, monkeypatch):
+    """fine_corridor (formulations/dp.md, section 6c): the coarse passes after the first and the
+    pass on grid_points kept in corridors around the path before. Forced on family problems
+    (short routes, where "auto" keeps the whole grid), dp finds the whole grid's objective
+    (seeds 0 .. 199: equal on all but four, within 1.2e-6: formulations/dp.md 6c), its passes on
+    grid_points carry the corridor, and the policy is the full table."""
+    from emsopt.family import random_problem
+
+    prob = random_problem(seed)
+    whole = emsopt.solve(prob, "dp", fine_corridor="off")
+    auto = emsopt.solve(prob, "dp")  # a short route: the whole grid
+    assert auto.objective_J == whole.objective_J
+    assert not any("corridor" in h for h in auto.info["history"])
+    forced = emsopt.solve(prob, "dp", fine_corridor=8)
+    assert forced.status == whole.status == "ok" and prob.terminal_ok(forced.e_sc[-1])
+    assert forced.objective_J == pytest.approx(whole.objective_J, rel=1e-8)
+    on_grid = [h for h in forced.info["history"] if h["fine"] and not h.get("refined")]
+    assert on_grid and all(h["corridor"] == 8 for h in on_grid)
+    g = forced.info["grid_points"]
+    assert forced.info["policy"].shape == (prob.n, g)
+    monkeypatch.setattr(dp, "FINE_CORRIDOR_CELLS", 0)  # "auto" on a route above the limit
+    long_ = emsopt.solve(prob, "dp")
+    assert long_.objective_J == forced.objective_J
+    assert any(h.get("corridor") == dp.FINE_CORRIDOR_RADIUS for h in long_.info["history"])
+
+
+def test_a_corridor_without_a_path_leaves_the_pass_to_the_whole_grid(monkeypatch):
+    """Never falsely infeasible: where a corridor has no path (here every corridor pass is made
+    to fail), the coarse passes and the pass on grid_points run on the whole grid."""
+    prob = lap_problem(terminal_sc="sustain", soc_sc_initial=0.6)
+    whole = emsopt.solve(prob, "dp", grid_points=201, fine_corridor="off", refine=1)
+
+    def no_path(*args, **kwargs):
+        if kwargs.get("corridor") is not None:
+            raise InfeasibleProblemError("no path in the corridor")
+        return real(*args, **kwargs)
+
+    real = dp.solve_on_grid
+    monkeypatch.setattr(dp, "solve_on_grid", no_path)
+    r = emsopt.solve(prob, "dp", grid_points=201, fine_corridor=4, refine=1)
+    assert r.status == "ok" and r.objective_J == pytest.approx(whole.objective_J, rel=1e-12)
+    assert not any("corridor" in h for h in r.info["history"])
+
+
+def test_the_full_policy_of_a_corridor_pass_is_its_compact_one_in_place():
+    compact = np.array([[3, 4, -1], [5, 6, 7]], dtype=np.int16)
+    full = dp._full_policy(compact, np.array([2, 0]), 5)
+    assert full.dtype == np.int16
+    assert full.tolist() == [[-1, -1, 3, 4, -1], [5, 6, 7, -1, -1]]
+    edge = dp._full_policy(compact, np.array([3, 4]), 5)  # a corridor cut by the grid's top
+    assert edge.tolist() == [[-1, -1, -1, 3, 4], [-1, -1, -1, -1, 5]]
+
+
 @pytest.mark.parametrize(
     "option, value",
-    [("refine", 0), ("refine", 2.5), ("refine", 65), ("refine_radius", 0), ("refine_radius", True)],
-)
+    [("refine", 0), ("refine", 2.5), ("refine", 65), ("refine_radius", 0), ("refine_radius", True),
+     ("fine_corridor", 0), ("fine_corridor", 1001), ("fine_corridor", "wide"),
+     ("fine_corridor", True), ("fine_corridor", 2.5), ("fine_corridor", None)],
+)  # fmt: skip
 def test_bad_refinement_options_are_refused(option, value):
     for mode in ("nominal", "2d"):  # the 2-D mode has no refinement, but checks it too
         with pytest.raises(InvalidParameterError, match=option):

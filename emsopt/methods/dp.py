@@ -15,6 +15,8 @@ The battery's Voc and R depend on its SoC; the default 1-D DP evaluates them (an
 battery's limits) along a nominal SoC trajectory and iterates: solve, simulate, take the
 simulated SoC as the new nominal, until the path stops changing. A last pass on a grid
 ``refine`` times finer keeps only a corridor of states around the chosen path (section 6b).
+On long routes the coarse passes after the first and the pass on ``grid_points`` keep
+corridors around the path before, too (``fine_corridor``, section 6c).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import time
 import numpy as np
 from numba import njit, prange
 
-from .._validate import integer
+from .._validate import _short, integer
 from ..ageing import wear_args, wear_cost
 from ..errors import InfeasibleProblemError, InvalidParameterError
 from ..physics import (
@@ -639,13 +641,12 @@ def _refine(problem, grid, sol, ref, factor, radius, rtol, progress):
     """The refinement (formulations/dp.md, section 6b): the DP again on a grid ``factor``
     times finer, its states kept within ``radius`` spacings of ``grid`` around the path of
     ``sol`` (a fine pass; ``ref`` its history entry), along the battery SoC that path had in the
-    plant; again around each new path while it gains more than rtol and meets the corridor's
-    edge. Returns ([(history entry, solution) per corridor pass], the refined grid's points),
-    ([], None) where the refined grid would be no finer or the tables too large."""
+    plant (_corridor_passes). Returns ([(history entry, solution) per corridor pass], the
+    refined grid's points), ([], None) where the refined grid would be no finer or the tables
+    too large."""
     from ..errors import EmsoptError
     from ..simulate import simulate
 
-    n = problem.n
     factor = min(factor, (MAX_REFINED_POINTS - 1) // (grid.points - 1))
     if factor < 2:
         return [], None
@@ -654,43 +655,117 @@ def _refine(problem, grid, sol, ref, factor, radius, rtol, progress):
         fine = SCGrid(problem, (grid.points - 1) * factor + 1, rows=width)
     except EmsoptError:  # more cells than the limit allows: no refinement
         return [], None
-    half = radius * grid.resolution_j * (1.0 + 1e-12)
-    path_e = grid.e[sol["path"]]
     soc = simulate(problem, Plan(sol["P_cv"])).soc[:-1]
+    steps = _corridor_passes(problem, fine, grid.e[sol["path"]], soc,
+                             radius * grid.resolution_j, ref, rtol, progress,
+                             f"dp refinement {{}} ({fine.points} points, +-{radius} spacings)")  # fmt: skip
+    return steps, (fine.points if steps else None)  # None: no pass ran (as the doc says)
+
+
+def _corridor_passes(problem, grid, path_e, soc, half, ref, rtol, progress, label, expand=False):
+    """DP passes on ``grid`` keeping at each stage only the states within ``half`` [J] of the
+    path ``path_e`` (SC energies at stages 1 .. N), along the battery SoC ``soc``; a plan the
+    plant clips is repaired on windows inside the corridor (as build repairs a full pass); the
+    corridor is centred on each new path while that path meets its edge and gains more than
+    rtol over the pass before (``ref``: the history entry of the plan the first pass starts
+    from), MAX_REFINE_PASSES at most. ``label``: the progress bar's, ``{}`` the pass's number;
+    ``expand``: each solution's policy as a full table (stages x grid, -1 outside the
+    corridor). Returns [(history entry, solution)], empty where the first pass has no path."""
+    n = problem.n
+    half = half * (1.0 + 1e-12)
     steps = []
     for it in range(MAX_REFINE_PASSES):
         lo = np.zeros(n + 1, dtype=np.int64)
-        hi = np.full(n + 1, fine.points - 1, dtype=np.int64)
-        lo[1:] = np.searchsorted(fine.e, path_e - half, "left")
-        hi[1:] = np.searchsorted(fine.e, path_e + half, "right") - 1
-        bar = Progress(n, f"dp refinement {it + 1} ({fine.points} points, +-{radius} "
-                       "spacings)", progress)  # fmt: skip
+        hi = np.full(n + 1, grid.points - 1, dtype=np.int64)
+        lo[1:] = np.searchsorted(grid.e, path_e - half, "left")
+        hi[1:] = np.searchsorted(grid.e, path_e + half, "right") - 1
+        bar = Progress(n, label.format(it + 1), progress)
         battery = battery_along(problem, soc)
         try:
-            new = solve_on_grid(problem, fine, battery, corridor=(lo, hi), progress=bar)
-        except InfeasibleProblemError:  # the finer grid's points miss a narrow passage
+            new = solve_on_grid(problem, grid, battery, corridor=(lo, hi), progress=bar)
+        except InfeasibleProblemError:  # the corridor's points miss a narrow passage
             break
         new["battery"] = battery
-        entry, sim = _pass_entry(problem, fine, new)
+        if expand:
+            new["policy"] = _full_policy(new["policy"], lo, grid.points)
+        entry, sim = _pass_entry(problem, grid, new)
         steps.append((entry, new))
         if entry["clipped_stages"]:  # repaired on windows as a full pass is (build)
-            window = _window_repair(problem, fine, new, sim.soc[:-1], corridor=(lo, hi))
+            window = _window_repair(problem, grid, new, sim.soc[:-1], corridor=(lo, hi))
             if window is not None:
-                w_entry, w_sim = _pass_entry(problem, fine, window)
+                w_entry, w_sim = _pass_entry(problem, grid, window)
                 steps.append((dict(w_entry, repair="windows", windows=window["windows"]), window))
                 if _improves(w_entry, entry, fewer_clipped=True):
                     entry, new, sim = w_entry, window, w_sim
         gain = ref["simulated_J"] - entry["simulated_J"]
         edge = ((new["path"] == lo[1:]) & (lo[1:] > 0)) | (
-            (new["path"] == hi[1:]) & (hi[1:] < fine.points - 1))  # fmt: skip
+            (new["path"] == hi[1:]) & (hi[1:] < grid.points - 1))  # fmt: skip
         if not _improves(entry, ref) or gain <= rtol * abs(ref["simulated_J"]) or not edge.any():
             break
-        ref, path_e, soc = entry, fine.e[new["path"]], sim.soc[:-1]
-    return steps, (fine.points if steps else None)  # None: no pass ran (as the doc says)
+        ref, path_e, soc = entry, grid.e[new["path"]], sim.soc[:-1]
+    return steps
+
+
+def _full_policy(compact, lo, points):
+    """A corridor pass's policy (row k, column i - lo[k]) as the full table (column i; -1
+    outside the corridor)."""
+    rows, width = compact.shape
+    full = np.full((rows, points), -1, dtype=compact.dtype)
+    for k in range(rows):
+        w = min(width, points - int(lo[k]))
+        full[k, lo[k] : lo[k] + w] = compact[k, :w]
+    return full
+
+
+#: a long route's coarse passes after the first: the corridor's half-width in coarse spacings
+COARSE_CORRIDOR_RADIUS = 16
+
+
+def _coarse_corridor(problem, coarse, path, battery, progress, label):
+    """A coarse pass kept within COARSE_CORRIDOR_RADIUS spacings of the coarse ``path`` (grid
+    indices of stages 1 .. N) of the pass before; None where it has no path or its path meets
+    the corridor's edge (the whole grid then decides)."""
+    n = problem.n
+    lo = np.zeros(n + 1, dtype=np.int64)
+    hi = np.full(n + 1, coarse.points - 1, dtype=np.int64)
+    lo[1:] = np.maximum(path - COARSE_CORRIDOR_RADIUS, 0)
+    hi[1:] = np.minimum(path + COARSE_CORRIDOR_RADIUS, coarse.points - 1)
+    try:
+        sol = solve_on_grid(problem, coarse, battery, corridor=(lo, hi),
+                            progress=Progress(n, label, progress))  # fmt: skip
+    except InfeasibleProblemError:
+        return None
+    edge = ((sol["path"] == lo[1:]) & (lo[1:] > 0)) | (
+        (sol["path"] == hi[1:]) & (hi[1:] < coarse.points - 1))  # fmt: skip
+    return None if edge.any() else sol
+
+
+#: fine_corridor="auto": the fine pass keeps the whole grid up to this many stages x points
+FINE_CORRIDOR_CELLS = 5_000_000
+#: fine_corridor="auto" beyond FINE_CORRIDOR_CELLS: the corridor's half-width in coarse spacings
+FINE_CORRIDOR_RADIUS = 8
+
+
+def _fine_radius(problem, grid, fine_corridor, store_maps):
+    """The fine pass's corridor half-width in coarse spacings, or 0 for the whole grid (the
+    option fine_corridor: "auto", "off" or an integer >= 1; store_maps keeps the whole grid)."""
+    if isinstance(fine_corridor, str) and fine_corridor.strip().lower() in ("auto", "off"):
+        if fine_corridor.strip().lower() == "off" or store_maps:
+            return 0
+        return FINE_CORRIDOR_RADIUS if problem.n * grid.points > FINE_CORRIDOR_CELLS else 0
+    try:
+        radius = integer("dp: fine_corridor", fine_corridor, minimum=1, maximum=1000)
+    except InvalidParameterError:
+        raise InvalidParameterError(
+            f"dp: fine_corridor={_short(fine_corridor)}; valid: 'auto', 'off' or an integer "
+            "1 .. 1000 (the corridor's half-width in spacings of the coarse grid)"
+        ) from None
+    return 0 if store_maps else radius
 
 
 def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_model,
-          soc_points, store_maps, refine, refine_radius, progress) -> Plan:  # fmt: skip
+          soc_points, store_maps, refine, refine_radius, fine_corridor,
+          progress) -> Plan:  # fmt: skip
     """The DP's Plan for ``problem`` (see the module doc)."""
     from ..simulate import simulate
 
@@ -709,6 +784,7 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
     iterations = integer("dp: max_iterations", max_iterations, minimum=1, maximum=100)
     refine = integer("dp: refine", refine, minimum=1, maximum=64)  # not used by the 2-D mode
     refine_radius = integer("dp: refine_radius", refine_radius, minimum=1, maximum=1000)
+    fine_radius = _fine_radius(problem, grid, fine_corridor, store_maps)
     if battery_model == "2d":
         from ..limits import MAX_DP_CELLS, check_size
         from . import dp2d
@@ -736,32 +812,54 @@ def build(problem, *, grid_points, coarse_points, max_iterations, rtol, battery_
         final = coarse is not None and it == len(plan_grids) - 1
         if converged and not final:
             continue
-        bar = Progress(problem.n, f"dp pass {it + 1} ({on.points} points)", progress)
-        try:
+        if final and fine_radius and previous is not None:
+            # a long route's fine pass in a corridor around the last coarse path (section 6c)
+            steps = _corridor_passes(
+                problem, grid, coarse.e[previous[0]], soc_nominal,
+                fine_radius * coarse.resolution_j, history[-1], rtol, progress,
+                f"dp pass {it + 1}.{{}} ({grid.points} points, +-{fine_radius} coarse spacings)",
+                expand=True,
+            )  # fmt: skip
+            if steps:
+                for h, s in steps:
+                    transitions += s["transitions"]
+                    history.append(dict(h, corridor=fine_radius))
+                    passes.append(s)
+                    socs.append(simulate(problem, Plan(s["P_cv"])).soc[:-1])
+                break  # else: no path in the corridor, the whole grid below
+        sol = None
+        if fine_radius and on is coarse and previous is not None:
+            # a long route's later coarse passes: first in a corridor around the path before
             battery = battery_along(problem, soc_nominal)
-            sol = solve_on_grid(problem, on, battery, store_maps=store_maps and on is grid,
-                                progress=bar)  # fmt: skip
-        except InfeasibleProblemError as exc:
-            if it > 0 or retried:
-                raise
-            # the battery-only nominal SoC can empty a battery the SC would spare, and the
-            # coarse grid's steps can be too large for a stage's narrow feasible range: start
-            # again from the relaxation's plan on the fine grid (or from its proof that
-            # nothing is feasible)
+            sol = _coarse_corridor(problem, coarse, previous[0], battery, progress,
+                                   f"dp pass {it + 1} ({on.points} points, corridor)")  # fmt: skip
+        if sol is None:
+            bar = Progress(problem.n, f"dp pass {it + 1} ({on.points} points)", progress)
             try:
-                retried, soc_nominal = True, _convex_nominal(problem)
-            except InfeasibleProblemError:
-                msg = str(exc).split("; use a finer grid")[0]
-                raise InfeasibleProblemError(
-                    f"{msg}; the convex relaxation proves that no policy has a feasible "
-                    "trajectory either (a finer grid would not help: check the terminal "
-                    "condition, the windows and the limits)"
-                ) from None
-            if on is coarse:  # a coarse grid can miss what the fine one holds: iterate there
-                on, coarse = grid, None
-                plan_grids[:] = [grid] * len(plan_grids)
-            battery = battery_along(problem, soc_nominal)
-            sol = solve_on_grid(problem, on, battery, store_maps=store_maps, progress=bar)
+                battery = battery_along(problem, soc_nominal)
+                sol = solve_on_grid(problem, on, battery, store_maps=store_maps and on is grid,
+                                    progress=bar)  # fmt: skip
+            except InfeasibleProblemError as exc:
+                if it > 0 or retried:
+                    raise
+                # the battery-only nominal SoC can empty a battery the SC would spare, and the
+                # coarse grid's steps can be too large for a stage's narrow feasible range: start
+                # again from the relaxation's plan on the fine grid (or from its proof that
+                # nothing is feasible)
+                try:
+                    retried, soc_nominal = True, _convex_nominal(problem)
+                except InfeasibleProblemError:
+                    msg = str(exc).split("; use a finer grid")[0]
+                    raise InfeasibleProblemError(
+                        f"{msg}; the convex relaxation proves that no policy has a feasible "
+                        "trajectory either (a finer grid would not help: check the terminal "
+                        "condition, the windows and the limits)"
+                    ) from None
+                if on is coarse:  # a coarse grid can miss what the fine one holds: iterate there
+                    on, coarse = grid, None
+                    plan_grids[:] = [grid] * len(plan_grids)
+                battery = battery_along(problem, soc_nominal)
+                sol = solve_on_grid(problem, on, battery, store_maps=store_maps, progress=bar)
         sol["battery"] = battery  # the battery model it planned with (a repair's reference)
         transitions += sol["transitions"]
         entry, sim = _pass_entry(problem, on, sol)
@@ -927,6 +1025,10 @@ OPTIONS = {
     "refine": (8, "after the passes on grid_points, the DP again on a grid this many times "
                "finer, its states kept in a corridor around the chosen path (1: none)"),
     "refine_radius": (8, "the corridor's half-width, in spacings of the grid_points grid"),
+    "fine_corridor": ("auto", "the pass on grid_points after the coarse ones: 'off' (the whole "
+                      "grid), an integer (a corridor of that many coarse spacings around the "
+                      "last coarse path), 'auto' (a corridor of 8 where stages x grid_points "
+                      "exceed 5e6, the whole grid below)"),
     "progress": ("auto", "a progress bar on stderr: 'auto' where stderr is a terminal, true, "
                  "false"),
 }  # fmt: skip

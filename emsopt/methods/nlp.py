@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import time
 
+import numba
 import numpy as np
 
 from .._validate import integer, positive
@@ -129,7 +130,12 @@ class Program:
         W = ca.MX.sym("W", len(ROWS), n)
         z0 = ca.DM([problem.e_sc_initial / s_e, problem.soc_batt_initial])
         Z = ca.horzcat(z0, W[4:6, : n - 1]) if n > 1 else z0
-        G, C = stage.map(n)(Z, W, ca.DM(np.vstack([st.P_D, st.dt])))
+        # the stages evaluated on as many threads as numba's kernels take (NUMBA_NUM_THREADS;
+        # one per worker under pytest-xdist and Dask): the same values, IPOPT's same iterates
+        # (bus-vecto-urban: 8.5 -> 7.4 s of IPOPT on 2 threads, BENCHMARKS.md)
+        threads = max(1, min(int(numba.get_num_threads()), n))
+        mapped = stage.map(n, "thread", threads) if threads > 1 else stage.map(n)
+        G, C = mapped(Z, W, ca.DM(np.vstack([st.P_D, st.dt])))
         self.solver_inputs = {"x": ca.vec(W), "f": ca.sum2(C), "g": ca.vec(G)}
         # --- bounds (column-major: stage by stage) -------------------------------------------
         e_term = problem.e_sc_terminal_min - 1e-9 * sc.energy_max_j
