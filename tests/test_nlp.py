@@ -59,6 +59,22 @@ def test_nlp_improves_on_the_dp_grid_where_the_sc_works(lap):
     assert r.objective_J >= lower_bound(lap) * (1 - 1e-9)
 
 
+def test_the_stages_on_two_threads_give_the_same_iterates(monkeypatch):
+    """Program maps the stages on numba's thread count (one in the default run): on two
+    threads IPOPT takes the same iterations to the same solution."""
+    from emsopt.methods import nlp
+
+    prob = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    runs = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(nlp.numba, "get_num_threads", lambda t=threads: t)
+        runs[threads] = emsopt.solve(prob, "nlp", warm_start="convex")
+    one, two = runs[1], runs[2]
+    assert one.info["iterations"] == two.info["iterations"] > 0
+    assert np.array_equal(one.info["P_cv_plan_W"], two.info["P_cv_plan_W"])
+    assert one.objective_J == two.objective_J
+
+
 def test_nlp_from_the_convex_plan(udds):
     prob, _, _ = udds
     r = emsopt.solve(prob, "nlp", warm_start="convex")

@@ -1025,9 +1025,10 @@ OPTIONS = {
     "refine": (8, "after the passes on grid_points, the DP again on a grid this many times "
                "finer, its states kept in a corridor around the chosen path (1: none)"),
     "refine_radius": (8, "the corridor's half-width, in spacings of the grid_points grid"),
-    "fine_corridor": ("auto", "the pass on grid_points after the coarse ones: 'off' (the whole "
-                      "grid), an integer (a corridor of that many coarse spacings around the "
-                      "last coarse path), 'auto' (a corridor of 8 where stages x grid_points "
+    "fine_corridor": ("auto", "the coarse passes after the first and the pass on grid_points "
+                      "in corridors around the path before (with coarse_points): 'off' (the "
+                      "whole grid), an integer (the pass on grid_points within that many coarse "
+                      "spacings of the last coarse path), 'auto' (8 where stages x grid_points "
                       "exceed 5e6, the whole grid below)"),
     "progress": ("auto", "a progress bar on stderr: 'auto' where stderr is a terminal, true, "
                  "false"),
