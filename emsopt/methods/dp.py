@@ -698,9 +698,8 @@ def _corridor_passes(problem, grid, path_e, soc, half, ref, rtol, progress, labe
                 if _improves(w_entry, entry, fewer_clipped=True):
                     entry, new, sim = w_entry, window, w_sim
         gain = ref["simulated_J"] - entry["simulated_J"]
-        edge = ((new["path"] == lo[1:]) & (lo[1:] > 0)) | (
-            (new["path"] == hi[1:]) & (hi[1:] < grid.points - 1))  # fmt: skip
-        if not _improves(entry, ref) or gain <= rtol * abs(ref["simulated_J"]) or not edge.any():
+        edge = _meets_edge(new["path"], lo, hi, grid.points)
+        if not _improves(entry, ref) or gain <= rtol * abs(ref["simulated_J"]) or not edge:
             break
         ref, path_e, soc = entry, grid.e[new["path"]], sim.soc[:-1]
     return steps
@@ -735,9 +734,15 @@ def _coarse_corridor(problem, coarse, path, battery, progress, label):
                             progress=Progress(n, label, progress))  # fmt: skip
     except InfeasibleProblemError:
         return None
-    edge = ((sol["path"] == lo[1:]) & (lo[1:] > 0)) | (
-        (sol["path"] == hi[1:]) & (hi[1:] < coarse.points - 1))  # fmt: skip
-    return None if edge.any() else sol
+    return None if _meets_edge(sol["path"], lo, hi, coarse.points) else sol
+
+
+def _meets_edge(path, lo, hi, points) -> bool:
+    """Whether a corridor pass's path (stages 1 .. N) lies on its corridor's edge [lo, hi]
+    anywhere the edge is not the grid's own end (where a better path could lie beyond)."""
+    return bool(
+        (((path == lo[1:]) & (lo[1:] > 0)) | ((path == hi[1:]) & (hi[1:] < points - 1))).any()
+    )
 
 
 #: fine_corridor="auto": the fine pass keeps the whole grid up to this many stages x points
