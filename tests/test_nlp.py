@@ -75,6 +75,51 @@ def test_the_stages_on_two_threads_give_the_same_iterates(monkeypatch):
     assert one.objective_J == two.objective_J
 
 
+def test_the_compiled_stages_give_the_same_iterates():
+    """jit=True compiles the stage's functions to C (CasADi's JIT): the same operations as
+    CasADi's virtual machine, so IPOPT takes the same iterations to the same plan."""
+    from emsopt.methods import nlp
+
+    if nlp.c_compiler() is None:
+        pytest.skip("no C compiler on the PATH: jit=True falls back (tested below)")
+    prob = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    off = emsopt.solve(prob, "nlp", jit=False)
+    on = emsopt.solve(prob, "nlp", jit=True)
+    assert off.info["jit"] == "off" and on.info["jit"].startswith("compiled")
+    assert on.info["iterations"] == off.info["iterations"] > 0
+    np.testing.assert_allclose(on.info["P_cv_plan_W"], off.info["P_cv_plan_W"], rtol=0, atol=1e-6)
+    assert on.objective_J == pytest.approx(off.objective_J, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "compiler, says", [(None, "off (no C compiler found"), ("false", "off (compiling failed")]
+)
+def test_jit_without_a_working_compiler_runs_the_program_interpreted(monkeypatch, compiler, says):
+    """No compiler on the PATH, or one that fails (`false` exits 1): the program is built
+    again without the JIT, and info['jit'] says why."""
+    from emsopt.methods import nlp
+
+    prob = emsopt.load_scenario("bus-sort2", {"route.laps": 1}).problem()
+    monkeypatch.setattr(nlp, "c_compiler", lambda: compiler)
+    r = emsopt.solve(prob, "nlp", jit=True)
+    assert r.status == "ok" and r.info["jit"].startswith(says)
+    assert r.info["iterations"] > 0
+
+
+def test_the_stall_stop_ends_ipopt_early_with_the_same_plan(udds):
+    """car-udds: with stall_tol=0 IPOPT runs to its tolerance; the default stall test stops it
+    where the objective has stopped moving, iterations earlier, and the plan's plant objective
+    is the same to 1e-8."""
+    prob, _, stalled = udds
+    full = emsopt.solve(prob, "nlp", stall_tol=0)
+    assert full.info["ipopt_status"] == "Solve_Succeeded"
+    assert stalled.info["ipopt_status"] == "Solved_To_Acceptable_Level"
+    assert stalled.info["iterations"] < full.info["iterations"]
+    assert stalled.info["ipopt_plan_objective_J"] == pytest.approx(
+        full.info["ipopt_plan_objective_J"], rel=1e-8
+    )
+
+
 def test_nlp_from_the_convex_plan(udds):
     prob, _, _ = udds
     r = emsopt.solve(prob, "nlp", warm_start="convex")
@@ -96,6 +141,10 @@ def test_ipopt_failure_raises_solver_error_with_status_and_attempts(lap):
         ({"ipopt": {"no_such_option": 1}}, "no_such_option"),
         ({"ipopt": "fast"}, "dict"),
         ({"max_iter": 0}, "max_iter"),
+        ({"stall_tol": -1e-9}, "stall_tol"),
+        ({"stall_tol": 2.0}, "stall_tol"),
+        ({"jit": "yes"}, "jit"),
+        ({"jit": 1}, "jit"),
     ],
 )
 def test_bad_nlp_options(udds, options, match):

@@ -30,10 +30,14 @@ local optimum (numbers in formulations/nlp.md).
 The plan IPOPT finds is judged in the plant against its start, and where it is worse there
 (the rounded program's optimum need not be the plant's) the start's own trajectory is kept
 (``info['kept_warm_start']``): nlp is never worse than its warm start.
+
+IPOPT also stops where its objective has stalled (``stall_tol``), and on long routes the
+stage's functions are compiled to C (``jit``); both in formulations/nlp.md.
 """
 
 from __future__ import annotations
 
+import shutil
 import time
 
 import numba
@@ -49,6 +53,22 @@ from .convex import EnergyTrackingPolicy
 
 WARM_STARTS = ("dp", "convex")
 ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+# jit="auto" compiles the stage's functions where the route has at least this many stages (the
+# compiler's 1.5 to 2 s pay back from about 5,000 stages, formulations/nlp.md section 5)
+JIT_STAGES = 5000
+C_COMPILERS = ("gcc", "cc", "clang")
+# where IPOPT also stops (stall_tol > 0): iterates feasible to STALL_FEASIBILITY and
+# complementary to STALL_COMPLEMENTARITY (the scaled program's largest bound slack x multiplier)
+STALL_FEASIBILITY = 1e-5
+STALL_COMPLEMENTARITY = 1e-2
+
+
+def c_compiler() -> str | None:
+    """The first C compiler on the PATH that CasADi's 'shell' JIT can call, or None."""
+    for name in C_COMPILERS:
+        if shutil.which(name):
+            return name
+    return None
 
 
 def _warm_start(problem, method):
@@ -71,7 +91,7 @@ class Program:
     scalar CasADi Function, mapped over the stages (so the derivatives are built once per
     stage, not over the whole route), solved by IPOPT."""
 
-    def __init__(self, problem, smoothing: float):
+    def __init__(self, problem, smoothing: float, compiler: str | None = None):
         import casadi as ca
 
         self.problem = problem
@@ -125,7 +145,19 @@ class Program:
         )
         cost = voc * i_b + problem.current_weight * i_b * i_b
         cost = (cost * dt + wear_cost_sym(i_b, dt, problem, smoothing)) / self.s_obj
-        stage = ca.Function("stage", [z, w, prm], [g, cost])
+        # compiled to C where a compiler is given (CasADi's JIT; the derivatives CasADi makes
+        # of the stage inherit it): the same operations, about 4 times faster than CasADi's
+        # virtual machine on its 550 instructions and its Hessian's 1,700
+        self.compiler = compiler
+        jit = {}
+        if compiler is not None:
+            jit = {
+                "jit": True,
+                "compiler": "shell",
+                "jit_cleanup": True,
+                "jit_options": {"compiler": compiler, "flags": ["-O1"], "verbose": False},
+            }
+        stage = ca.Function("stage", [z, w, prm], [g, cost], jit)
         # --- all stages -------------------------------------------------------------------------
         W = ca.MX.sym("W", len(ROWS), n)
         z0 = ca.DM([problem.e_sc_initial / s_e, problem.soc_batt_initial])
@@ -261,7 +293,25 @@ def _iteration_report(nx, ng, bar, scale):
     return _iteration_report_class()(nx, ng, bar, scale)
 
 
-def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt, progress):
+def _program(problem, smoothing, jit):
+    """The Program, compiled where ``jit`` says so: (program, what was done for info['jit'])."""
+    if jit == "auto":
+        jit = problem.stages.n >= JIT_STAGES
+    compiler = c_compiler() if jit else None
+    if not jit:
+        return Program(problem, smoothing), "off"
+    if compiler is None:
+        return Program(problem, smoothing), "off (no C compiler found: " + ", ".join(
+            C_COMPILERS
+        ) + ")"
+    try:
+        return Program(problem, smoothing, compiler), f"compiled ({compiler})"
+    except RuntimeError as exc:  # the compiler failed: the same program, interpreted
+        reason = str(exc).strip().splitlines()[-1][:200]
+        return Program(problem, smoothing), f"off (compiling failed: {reason})"
+
+
+def build(problem, *, warm_start, max_iter, tol, smoothing, stall_tol, jit, ipopt, progress):
     if warm_start not in WARM_STARTS:
         raise InvalidParameterError(
             f"nlp: warm_start={warm_start!r}; valid: {', '.join(WARM_STARTS)}"
@@ -269,6 +319,9 @@ def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt, progress):
     max_iter = integer("nlp: max_iter", max_iter, minimum=1)
     tol = positive("nlp: tol", tol)
     smoothing = positive("nlp: smoothing", smoothing)
+    stall_tol = positive("nlp: stall_tol", stall_tol, allow_zero=True, maximum=1.0)
+    if not (jit == "auto" or isinstance(jit, bool)):
+        raise InvalidParameterError(f"nlp: jit={jit!r}; valid: 'auto', True, False")
     if smoothing > 0.5:
         raise InvalidParameterError(f"nlp: smoothing={smoothing!r}; valid is 0 < smoothing <= 0.5")
     if not isinstance(ipopt, dict):
@@ -281,7 +334,7 @@ def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt, progress):
     start = _warm_start(problem, warm_start)
     t_warm = time.perf_counter() - t0
     t1 = time.perf_counter()
-    prog = Program(problem, smoothing)
+    prog, jit_done = _program(problem, smoothing, jit)
     t_build = time.perf_counter() - t1
     x0 = prog.start_from(start)
     base = {
@@ -296,6 +349,18 @@ def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt, progress):
         "mu_init": 1e-4,
         "mu_strategy": "adaptive",
     }
+    if stall_tol > 0:
+        # IPOPT's "acceptable" stop used as a stall test: two iterations in a row feasible and
+        # complementary (STALL_*) whose objective moved by less than stall_tol
+        # (relative). Past that point IPOPT moves along the rounded program's flat directions
+        # and the plan's plant objective changes by less than 1e-9 (formulations/nlp.md 3)
+        base.update({
+            "acceptable_tol": 1e10,
+            "acceptable_iter": 2,
+            "acceptable_constr_viol_tol": STALL_FEASIBILITY,
+            "acceptable_compl_inf_tol": STALL_COMPLEMENTARITY,
+            "acceptable_obj_change_tol": stall_tol,
+        })  # fmt: skip
     attempts = [
         ("adaptive barrier", {**base, **ipopt}),
         ("monotone barrier", {**base, "mu_strategy": "monotone", **ipopt}),
@@ -338,6 +403,7 @@ def build(problem, *, warm_start, max_iter, tol, smoothing, ipopt, progress):
         "attempts": tried,
         "ipopt_s": wall,
         "build_s": t_build,
+        "jit": jit_done,
         "warm_start": warm_start,
         "warm_start_s": t_warm,
         "warm_start_objective_J": start.objective_J,
@@ -377,6 +443,19 @@ register(
         "warm_start": ("dp", "method whose plant run starts IPOPT: dp or convex"),
         "max_iter": (500, "IPOPT iterations at most per attempt"),
         "tol": (1e-9, "IPOPT's tolerance (the objective is scaled to the route's |P_D| dt)"),
+        "stall_tol": (
+            1e-9,
+            "IPOPT also stops where two iterations in a row are feasible to "
+            f"{STALL_FEASIBILITY:g} and complementary to {STALL_COMPLEMENTARITY:g} (scaled) and "
+            "the objective moved by less than this, relative (IPOPT's acceptable_* options); "
+            "0: only tol stops it",
+        ),
+        "jit": (
+            "auto",
+            "compile the stage's functions to C with CasADi's JIT (a C compiler on the PATH: "
+            f"{', '.join(C_COMPILERS)}): 'auto' where the route has {JIT_STAGES} stages or "
+            "more, True, False; without a compiler the program is interpreted",
+        ),
         "smoothing": (
             0.1,
             "width over which the kinks of the converter's efficiency map and of the SoC tables "
