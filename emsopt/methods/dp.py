@@ -1033,8 +1033,9 @@ OPTIONS = {
     "fine_corridor": ("auto", "the coarse passes after the first and the pass on grid_points "
                       "in corridors around the path before (with coarse_points): 'off' (the "
                       "whole grid), an integer (the pass on grid_points within that many coarse "
-                      "spacings of the last coarse path), 'auto' (8 where stages x grid_points "
-                      "exceed 5e6, the whole grid below)"),
+                      "spacings of the last coarse path), 'auto' "
+                      f"({FINE_CORRIDOR_RADIUS} where stages x grid_points exceed "
+                      f"{FINE_CORRIDOR_CELLS:.0e}, the whole grid below)"),
     "progress": ("auto", "a progress bar on stderr: 'auto' where stderr is a terminal, true, "
                  "false"),
 }  # fmt: skip
