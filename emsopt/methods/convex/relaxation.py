@@ -599,7 +599,30 @@ def relaxation_plan(problem, solver: str = "CLARABEL"):
         problem.cache.setdefault(("convex_bound_status", solver, False), relax.cp_problem.status)
         _remember_dual(problem, relax)
         problem.cache[key] = simulate(problem, _tracking_plan(problem, relax), method="convex")
+        del relax
+        _return_freed_memory()
     return problem.cache[key]
+
+
+def _return_freed_memory() -> None:
+    """Give the memory the C and Rust parts of a solve have freed back to the system (glibc's
+    malloc_trim; nothing elsewhere). The default bound solves the relaxation alone and then the
+    joint program: on bus-long the first leaves 0.36 GiB freed but held, and in 2 of 7 fresh
+    runs the second did not reuse it, a peak of 1.07 GiB instead of 0.88 (BENCHMARKS.md,
+    2026-12-25)."""
+    import ctypes
+    import ctypes.util
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        trim = libc.malloc_trim
+    except (OSError, AttributeError):  # not glibc (musl has no malloc_trim)
+        return
+    trim.argtypes = [ctypes.c_size_t]
+    trim(0)
 
 
 def joint_dual(problem, solver: str = "CLARABEL") -> np.ndarray | None:
