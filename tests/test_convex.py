@@ -604,3 +604,28 @@ def test_joint_plan_is_convexs_plan_and_none_where_the_joint_program_failed(monk
         assert joint_plan(broken) is None
     res = emsopt.solve(broken, "ecms", costate="tracking")
     assert res.feasible
+
+
+@pytest.mark.parametrize("where", ["not linux", "no libc", "no malloc_trim"])
+def test_returning_freed_memory_is_skipped_where_glibc_is_not(monkeypatch, where):
+    """relaxation._return_freed_memory calls glibc's malloc_trim between the bound's two solves;
+    on another platform, or a C library without it (musl), it does nothing and raises nothing."""
+    import ctypes
+    import sys
+
+    from emsopt.methods.convex import relaxation
+
+    calls = []
+    if where == "not linux":
+        monkeypatch.setattr(sys, "platform", "darwin")
+        monkeypatch.setattr(ctypes, "CDLL", lambda *a, **k: calls.append(a))
+    elif where == "no libc":
+
+        def refuse(*args, **kwargs):
+            raise OSError("no such library")
+
+        monkeypatch.setattr(ctypes, "CDLL", refuse)
+    else:
+        monkeypatch.setattr(ctypes, "CDLL", lambda *a, **k: object())
+    assert relaxation._return_freed_memory() is None
+    assert calls == []
