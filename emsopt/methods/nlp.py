@@ -321,7 +321,7 @@ def build(problem, *, warm_start, max_iter, tol, smoothing, stall_tol, jit, ipop
     smoothing = positive("nlp: smoothing", smoothing)
     stall_tol = positive("nlp: stall_tol", stall_tol, allow_zero=True, maximum=1.0)
     if not (jit == "auto" or isinstance(jit, bool)):
-        raise InvalidParameterError(f"nlp: jit={jit!r}; valid: 'auto', True, False")
+        raise InvalidParameterError(f"nlp: jit={jit!r}; valid: 'auto', True or False")
     if smoothing > 0.5:
         raise InvalidParameterError(f"nlp: smoothing={smoothing!r}; valid is 0 < smoothing <= 0.5")
     if not isinstance(ipopt, dict):
