@@ -236,6 +236,27 @@ def test_a_long_routes_corridors_find_the_whole_grids_plan_on_the_family(seed, m
     assert any(h.get("corridor") == dp.FINE_CORRIDOR_RADIUS for h in long_.info["history"])
 
 
+def test_auto_keeps_the_whole_grid_where_the_objective_has_the_wear(monkeypatch):
+    """With the battery's wear in the objective the coarse path can lie far from the fine
+    optimum (car-udds at 100 times the economic weight: 0.47 % worse in corridors,
+    formulations/dp.md 6c), so "auto" keeps the whole grid there even above the limit; an
+    integer still forces the corridors."""
+    import dataclasses
+
+    from emsopt.ageing import economic_wear_weight
+    from emsopt.family import random_problem
+
+    prob = random_problem(2)
+    worn = dataclasses.replace(prob, wear_weight_j_per_pct=economic_wear_weight(prob.battery))
+    monkeypatch.setattr(dp, "FINE_CORRIDOR_CELLS", 0)  # every route above the limit
+    plain = emsopt.solve(prob, "dp")
+    assert any(h.get("corridor") == dp.FINE_CORRIDOR_RADIUS for h in plain.info["history"])
+    auto = emsopt.solve(worn, "dp")
+    assert auto.status == "ok" and not any("corridor" in h for h in auto.info["history"])
+    forced = emsopt.solve(worn, "dp", fine_corridor=8)
+    assert any(h.get("corridor") == 8 for h in forced.info["history"])
+
+
 def test_a_corridor_without_a_path_leaves_the_pass_to_the_whole_grid(monkeypatch):
     """Never falsely infeasible: where a corridor has no path (here every corridor pass is made
     to fail), the coarse passes and the pass on grid_points run on the whole grid."""

@@ -757,7 +757,11 @@ def _fine_radius(problem, grid, fine_corridor, store_maps):
     if isinstance(fine_corridor, str) and fine_corridor.strip().lower() in ("auto", "off"):
         if fine_corridor.strip().lower() == "off" or store_maps:
             return 0
-        return FINE_CORRIDOR_RADIUS if problem.n * grid.points > FINE_CORRIDOR_CELLS else 0
+        # not with the battery's wear in the objective: there the coarse grid's path can lie
+        # far from the fine optimum (car-udds at 100 times the economic weight: 0.47 % worse
+        # in corridors, formulations/dp.md 6c)
+        long = problem.n * grid.points > FINE_CORRIDOR_CELLS
+        return FINE_CORRIDOR_RADIUS if long and not problem.wear_weight_j_per_pct > 0 else 0
     try:
         radius = integer("dp: fine_corridor", fine_corridor, minimum=1, maximum=1000)
     except InvalidParameterError:
@@ -1035,7 +1039,8 @@ OPTIONS = {
                       "whole grid), an integer (the pass on grid_points within that many coarse "
                       "spacings of the last coarse path), 'auto' "
                       f"({FINE_CORRIDOR_RADIUS} where stages x grid_points exceed "
-                      f"{FINE_CORRIDOR_CELLS:.0e}, the whole grid below)"),
+                      f"{FINE_CORRIDOR_CELLS:.0e} and the objective has no wear term, else "
+                      "the whole grid)"),
     "progress": ("auto", "a progress bar on stderr: 'auto' where stderr is a terminal, true, "
                  "false"),
 }  # fmt: skip
