@@ -54,7 +54,7 @@ from .convex import EnergyTrackingPolicy
 WARM_STARTS = ("dp", "convex")
 ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # jit="auto" compiles the stage's functions where the route has at least this many stages (the
-# compiler's 1.5 to 2 s pay back from about 5,000 stages, formulations/nlp.md section 5)
+# compiler's 1.5 to 2 s pay back from about 5,000 stages, formulations/nlp.md section 2)
 JIT_STAGES = 5000
 C_COMPILERS = ("gcc", "cc", "clang")
 # where IPOPT also stops (stall_tol > 0): iterates feasible to STALL_FEASIBILITY and
