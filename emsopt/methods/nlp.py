@@ -297,13 +297,11 @@ def _program(problem, smoothing, jit):
     """The Program, compiled where ``jit`` says so: (program, what was done for info['jit'])."""
     if jit == "auto":
         jit = problem.stages.n >= JIT_STAGES
-    compiler = c_compiler() if jit else None
     if not jit:
         return Program(problem, smoothing), "off"
+    compiler = c_compiler()
     if compiler is None:
-        return Program(problem, smoothing), "off (no C compiler found: " + ", ".join(
-            C_COMPILERS
-        ) + ")"
+        return Program(problem, smoothing), f"off (no C compiler found: {', '.join(C_COMPILERS)})"
     try:
         return Program(problem, smoothing, compiler), f"compiled ({compiler})"
     except RuntimeError as exc:  # the compiler failed: the same program, interpreted
